@@ -1,0 +1,61 @@
+"""Shared test fixtures.
+
+Real mocap lives in ``../shared/data`` (or ``$UMR_PIN_SHARED_DATA``); tests that need it skip
+cleanly when it is absent.  The project itself never reads it at run time.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+def _shared_data() -> Path | None:
+    env = os.environ.get("UMR_PIN_SHARED_DATA")
+    candidates = [Path(env)] if env else []
+    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "data")
+    for c in candidates:
+        if c.is_dir():
+            return c
+    return None
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Folder of the shared CMU clips and GMR outputs; skips the test when it is absent."""
+    root = _shared_data()
+    if root is None:
+        pytest.skip("shared test data not found (set UMR_PIN_SHARED_DATA)")
+    return root
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
+
+
+def finite_difference_jacobian(f, x: np.ndarray, eps: float = 1e-6, plus=None, ndx: int | None = None) -> np.ndarray:
+    """Central finite-difference Jacobian of ``f`` at ``x``: (len(f(x)), ndx).
+
+    ``plus(x, dx)`` is the retraction (e.g. ``lambda q, v: pin.integrate(model, q, v)``), default
+    ``x + dx``; ``ndx`` is the tangent dimension (default ``len(x)``).
+    """
+    plus = plus or (lambda a, d: a + d)
+    ndx = len(x) if ndx is None else ndx
+    cols = []
+    for k in range(ndx):
+        d = np.zeros(ndx)
+        d[k] = eps
+        fp = np.asarray(f(plus(x, d)), dtype=float).reshape(-1)
+        fm = np.asarray(f(plus(x, -d)), dtype=float).reshape(-1)
+        cols.append((fp - fm) / (2 * eps))
+    return np.stack(cols, axis=1)
+
+
+@pytest.fixture
+def fd_jacobian():
+    """The shared finite-difference Jacobian check every block passes."""
+    return finite_difference_jacobian
