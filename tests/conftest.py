@@ -59,3 +59,15 @@ def finite_difference_jacobian(f, x: np.ndarray, eps: float = 1e-6, plus=None, n
 def fd_jacobian():
     """The shared finite-difference Jacobian check every block passes."""
     return finite_difference_jacobian
+
+
+@pytest.fixture(scope="session")
+def g1_urdf() -> tuple[str, list[str]]:
+    """(urdf path, package_dirs) of example-robot-data's Unitree G1 29-dof; skips when not installed."""
+    import site
+
+    share = Path(site.getsitepackages()[0]) / "cmeel.prefix" / "share"
+    urdf = share / "example-robot-data" / "robots" / "g1_description" / "urdf" / "g1_29dof_rev_1_0.urdf"
+    if not urdf.is_file():
+        pytest.skip("example-robot-data G1 URDF not installed")
+    return str(urdf), [str(share)]
