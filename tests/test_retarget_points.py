@@ -1,0 +1,87 @@
+"""BoundPoints: batched positions / normals / Jacobians against Pinocchio frames and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from umr_pin.errors import InputError
+from umr_pin.retarget.points import BoundPoints, world_point_jacobians
+
+
+@pytest.fixture(scope="module")
+def g1(g1_urdf):
+    urdf, dirs = g1_urdf
+    model, _, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
+    return model
+
+
+def random_points(model, n, rng):
+    return BoundPoints(rng.integers(0, model.njoints, n), rng.normal(size=(n, 3)) * 0.1, rng.normal(size=(n, 3)))
+
+
+def random_q(model, rng):
+    q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+    q[:3] = rng.normal(size=3)
+    return q
+
+
+def test_matches_pinocchio_frames(g1, rng):
+    model = pin.Model(g1)
+    bp = random_points(model, 60, rng)
+    fids = bp.add_frames(model)
+    data = model.createData()
+    q = random_q(model, rng)
+    kin = bp.evaluate(model, data, q)
+    pin.updateFramePlacements(model, data)
+    for i, f in enumerate(fids):
+        M = data.oMf[int(f)]
+        np.testing.assert_allclose(kin.positions[i], M.translation, atol=1e-12)
+        np.testing.assert_allclose(kin.normals[i], M.rotation @ bp.local_normals[i], atol=1e-12)
+        J = pin.getFrameJacobian(model, data, int(f), pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(kin.Jp[i], J[:3], atol=1e-12)
+        np.testing.assert_allclose(kin.Jn[i], -np.cross(kin.normals[i][:, None], J[3:], axis=0), atol=1e-12)
+
+
+def test_finite_differences_through_integrate(g1, rng, fd_jacobian):
+    model = g1
+    data = model.createData()
+    bp = random_points(model, 12, rng)
+    q = random_q(model, rng)
+    kin = bp.evaluate(model, data, q)
+    plus = lambda x, d: pin.integrate(model, x, d)  # noqa: E731
+
+    def pos(x):
+        pin.forwardKinematics(model, data, x)
+        return bp.positions(data)
+
+    def nrm(x):
+        pin.forwardKinematics(model, data, x)
+        return bp.normals(data)
+
+    Jp_fd = fd_jacobian(pos, q, plus=plus, ndx=model.nv).reshape(12, 3, model.nv)
+    Jn_fd = fd_jacobian(nrm, q, plus=plus, ndx=model.nv).reshape(12, 3, model.nv)
+    np.testing.assert_allclose(kin.Jp, Jp_fd, atol=1e-6)
+    np.testing.assert_allclose(kin.Jn, Jn_fd, atol=1e-6)
+    # the normals are unit and the subset path gives the same rows
+    np.testing.assert_allclose(np.linalg.norm(kin.normals, axis=1), 1.0, atol=1e-12)
+    pin.computeJointJacobians(model, data, q)
+    Jp_sub, Jn_sub = bp.jacobians(model, data, idx=np.array([3, 7]))
+    np.testing.assert_allclose(Jp_sub, kin.Jp[[3, 7]], atol=1e-14)
+    np.testing.assert_allclose(Jn_sub, kin.Jn[[3, 7]], atol=1e-14)
+
+
+def test_world_point_jacobians_equal_bound_point_jacobians(g1, rng):
+    data = g1.createData()
+    bp = random_points(g1, 20, rng)
+    kin = bp.evaluate(g1, data, random_q(g1, rng))
+    J = world_point_jacobians(g1, data, bp.joint_ids, kin.positions)
+    np.testing.assert_allclose(J, kin.Jp, atol=1e-13)
+
+
+def test_validation():
+    with pytest.raises(InputError, match="local_positions"):
+        BoundPoints(np.zeros(2, int), np.zeros((3, 3)), np.ones((2, 3)))
+    with pytest.raises(InputError, match="non-zero"):
+        BoundPoints(np.zeros(1, int), np.zeros((1, 3)), np.zeros((1, 3)))

@@ -1,0 +1,1 @@
+"""Stage II building blocks: bound points, residual and constraint blocks, the QP, filter and DP."""
