@@ -1,0 +1,48 @@
+"""GroundContact / GroundAnchors: z-row values and finite differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from umr_pin.retarget.ground import GroundAnchors, GroundContact
+from umr_pin.retarget.points import BoundPoints
+
+
+@pytest.fixture(scope="module")
+def g1(g1_urdf):
+    model, _, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
+    return model
+
+
+def test_contact_rows_are_z_only(g1, rng, fd_jacobian):
+    data = g1.createData()
+    points = BoundPoints(rng.integers(1, g1.njoints, 20), rng.normal(size=(20, 3)) * 0.1, rng.normal(size=(20, 3)))
+    q = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
+    kin = points.evaluate(g1, data, q)
+    idx = np.array([1, 4, 6, 11])
+    s = np.array([1.0, 0.5, 0.05, 0.8])
+    block = GroundContact(points, idx, np.zeros(4), weights=s**2)  # reference: row scale 10 s
+    r, J = block.residual(g1, data, q, kin)
+    np.testing.assert_allclose(r, 10.0 * s * kin.positions[idx, 2], atol=1e-12)
+    np.testing.assert_allclose(J, 10.0 * s[:, None] * kin.Jp[idx, 2], atol=1e-12)
+    J_fd = fd_jacobian(lambda x: block.residual(g1, data, x)[0], q,
+                       plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
+    np.testing.assert_allclose(J, J_fd, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+def test_anchors(g1, rng, fd_jacobian):
+    data = g1.createData()
+    points = BoundPoints(rng.integers(1, g1.njoints, 10), rng.normal(size=(10, 3)) * 0.1, rng.normal(size=(10, 3)))
+    q = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
+    kin = points.evaluate(g1, data, q)
+    anchors = kin.positions[[0, 3]] * np.array([1.0, 1.0, 0.0])
+    block = GroundAnchors(points, [0, 3], anchors, weights=[1.0, 0.25])
+    r, J = block.residual(g1, data, q)
+    expected = np.sqrt(25.0 * np.array([1.0, 0.25]))[:, None] * (kin.positions[[0, 3]] - anchors)
+    np.testing.assert_allclose(r.reshape(2, 3), expected, atol=1e-12)
+    assert np.allclose(r.reshape(2, 3)[:, :2], 0.0)  # the anchor only pins z here (x, y from the point)
+    J_fd = fd_jacobian(lambda x: block.residual(g1, data, x)[0], q,
+                       plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
+    np.testing.assert_allclose(J, J_fd, atol=1e-6 * max(1.0, np.abs(J).max()))

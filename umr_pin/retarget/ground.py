@@ -1,0 +1,72 @@
+"""Ground residuals: contact heights (z row only) and no-slip anchors (3 rows).
+
+GroundContact (1 row per active point i, metres):
+    r_i = sqrt(c w_i) (z_i(q) - h_i),           J_i = sqrt(c w_i) e_z^T J_p,i
+GroundAnchors (3 rows per anchored point i, metres):
+    r_i = sqrt(c w_i) (p_i(q) - a_i),           J_i = sqrt(c w_i) J_p,i
+
+``h_i`` is the target height (reference: max(z_src, 0), snapped to 0 below 5 mm), ``a_i`` the anchor
+position fixed when the point entered the anchor set.  Reference weights, in this project's
+sqrt(cost) convention: contact cost 100 with w_i = s_i^2 (the reference row scale is 10 s_i),
+anchors cost 25 with w_i = s_i^2 (row scale 5 s_i), s_i the contact strength in [0.05, 1].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.retarget.tracking import PointTracking
+
+#: Reference-equivalent cost of a ground-contact row (row scale 10 s, weight (10 s)^2).
+GROUND_CONTACT_COST = 100.0
+#: Reference-equivalent cost of an anchor row (row scale 5 s, weight (5 s)^2).
+GROUND_ANCHOR_COST = 25.0
+
+
+@dataclass(frozen=True)
+class GroundContact:
+    """Heights of ``points[index]`` follow ``heights`` (K,) metres (world z); one row per point.
+
+    Attributes:
+        points: the bound-point set the indices refer to.
+        index: (K,) int into ``points``.
+        heights: (K,) target z, metres.
+        weights: (K,) quadratic weights (or a scalar), e.g. the strength squared.
+        cost: scalar multiplier of ``weights`` (default :data:`GROUND_CONTACT_COST`).
+    """
+
+    points: BoundPoints
+    index: np.ndarray
+    heights: np.ndarray
+    weights: np.ndarray | float = 1.0
+    cost: float = GROUND_CONTACT_COST
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        idx = check_index(name, self.index, self.points)
+        object.__setattr__(self, "index", idx)
+        object.__setattr__(self, "heights", check_array(name, "heights", self.heights, (len(idx),)))
+        object.__setattr__(self, "weights", check_weights(name, self.weights, len(idx)))
+        object.__setattr__(self, "_w", float(self.cost) * self.weights)
+
+    def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                 kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(r (K,), J (K, nv))."""
+        k = point_rows(self.points, self.index, model, data, q, kin)
+        s = np.sqrt(self._w)
+        return s * (k.positions[:, 2] - self.heights), s[:, None] * k.Jp[:, 2, :]
+
+
+@dataclass(frozen=True)
+class GroundAnchors(PointTracking):
+    """No-slip anchors: ``points[index]`` stay at ``targets`` (K, 3) metres (3 rows per point).
+
+    The same residual as :class:`PointTracking`, with the anchor cost as default.
+    """
+
+    cost: float = GROUND_ANCHOR_COST
