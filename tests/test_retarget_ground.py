@@ -12,8 +12,7 @@ from umr_pin.retarget.points import BoundPoints
 
 @pytest.fixture(scope="module")
 def g1(g1_urdf):
-    model, _, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
-    return model
+    return pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer())  # kinematics only: no meshes
 
 
 def test_contact_rows_are_z_only(g1, rng, fd_jacobian):

@@ -12,9 +12,7 @@ from umr_pin.retarget.points import BoundPoints, world_point_jacobians
 
 @pytest.fixture(scope="module")
 def g1(g1_urdf):
-    urdf, dirs = g1_urdf
-    model, _, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
-    return model
+    return pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer())  # kinematics only: no meshes
 
 
 def random_points(model, n, rng):

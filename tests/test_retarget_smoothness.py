@@ -11,8 +11,7 @@ from umr_pin.retarget.smoothness import AccelerationSmoothness, VelocitySmoothne
 
 @pytest.fixture(scope="module")
 def g1(g1_urdf):
-    model, _, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
-    return model
+    return pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer())  # kinematics only: no meshes
 
 
 def test_known_answer_constant_velocity(g1, rng):

@@ -14,8 +14,7 @@ from umr_pin.retarget.tracking import NormalTracking, PointTracking
 
 @pytest.fixture(scope="module")
 def g1(g1_urdf):
-    model, _, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
-    return model
+    return pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer())  # kinematics only: no meshes
 
 
 @pytest.fixture
