@@ -212,20 +212,21 @@ def _latin1_encode(obj: str, encoding: str = "latin1") -> bytes:
 
 
 try:  # numpy >= 2
-    from numpy._core import multiarray as _multiarray
+    from numpy._core import multiarray as _multiarray, numeric as _numeric
 except ImportError:  # numpy 1.26
-    from numpy.core import multiarray as _multiarray
+    from numpy.core import multiarray as _multiarray, numeric as _numeric
 
 _NP_CORE = ("numpy._core.multiarray", "numpy.core.multiarray")
 _ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
     **{(m, "_reconstruct"): _multiarray._reconstruct for m in _NP_CORE},
     **{(m, "scalar"): _multiarray.scalar for m in _NP_CORE},
+    # pickle protocol 5 rebuilds arrays from an out-of-band buffer
+    **{(m, "_frombuffer"): _numeric._frombuffer for m in ("numpy._core.numeric", "numpy.core.numeric")},
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
     ("collections", "OrderedDict"): dict,
-    ("builtins", "set"): set,
-    ("builtins", "frozenset"): frozenset,
-    ("builtins", "complex"): complex,
+    **{(m, n): f for m in ("builtins", "__builtin__")  # "__builtin__": protocol <= 2 (fix_imports)
+       for n, f in (("set", set), ("frozenset", frozenset), ("complex", complex))},
     ("_codecs", "encode"): _latin1_encode,
 }
 
