@@ -8,6 +8,7 @@ A registry file::
     package = "example-robot-data"              # a pip distribution that ships the description ...
     path = "robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"   # ... and the file inside its data root
     # file = "my_robot/robot.urdf"              # or a file path, relative to this TOML
+    # package_dirs = ["../share"]               # optional extra folders for package:// URIs
     [frame]                                     # axes of the description's root frame (default z up, x forward)
     up = "z"
     forward = "x"
@@ -82,6 +83,16 @@ class RobotSpec:
         return "mjcf" if self.description.suffix.lower() == ".xml" else "urdf"
 
 
+def default_package_dirs(path: Path, extra: tuple[Path, ...] = ()) -> tuple[Path, ...]:
+    """Folders searched for ``package://NAME/...`` and relative mesh paths of a description at ``path``.
+
+    ``extra`` first, then ``$ROS_PACKAGE_PATH``, then the file's folder and its five nearest ancestors
+    (so ``package://example-robot-data/robots/...`` resolves from inside that tree).
+    """
+    ros = [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    return tuple(extra) + tuple(ros) + tuple(path.parents[: min(6, len(path.parents))])
+
+
 def robots_dir() -> Path:
     """The registry folder: ``$UMR_PIN_ROBOTS`` or ``<checkout>/robots``."""
     env = os.environ.get("UMR_PIN_ROBOTS")
@@ -124,12 +135,13 @@ def load_spec(cfg: Path) -> RobotSpec:
     if "id" not in raw or "description" not in raw:
         raise ConfigError(f"{cfg}: needs 'id' and a [description] table")
     desc = raw["description"]
-    extra = set(desc) - {"package", "path", "file"}
+    extra = set(desc) - {"package", "path", "file", "package_dirs"}
     if extra:
         raise ConfigError(f"{cfg}: unknown keys in [description]: {sorted(extra)}")
     if "file" in desc:
         path = (cfg.parent / desc["file"]).resolve()
-        package_dirs: tuple[Path, ...] = (path.parent, path.parent.parent)
+        package_dirs: tuple[Path, ...] = default_package_dirs(
+            path, tuple((cfg.parent / d).resolve() for d in desc.get("package_dirs", [])))
     elif "package" in desc and "path" in desc:
         dist = desc["package"]
         if dist not in _PACKAGE_ROOTS:
@@ -184,7 +196,7 @@ def resolve(robot: str | os.PathLike) -> RobotSpec:
         if not p.is_file():
             raise RobotNotFoundError(f"robot description {p} does not exist")
         p = p.resolve()
-        return RobotSpec(id=p.stem, name=p.stem, description=p, package_dirs=(p.parent, p.parent.parent))
+        return RobotSpec(id=p.stem, name=p.stem, description=p, package_dirs=default_package_dirs(p))
     cfg = robots_dir() / f"{s}.toml"
     if not cfg.is_file():
         known = ", ".join(list_ids()) or "(none)"
