@@ -169,3 +169,24 @@ def test_bad_inputs_are_input_errors(tmp_path, rng):
         read_trajectory(tmp_path / "junk.csv", fmt="bvh")
     with pytest.raises(InputError, match="not found"):
         read_trajectory(tmp_path / "nothing.npz")
+
+
+def test_trainer_motion_npz_full_qpos_and_root_body(tmp_path, rng):
+    pos, quat, joints = _configs(rng)
+    qpos = np.concatenate([pos, xyzw_to_wxyz(quat), joints], axis=1)
+    bodies_pos = np.stack([pos, pos + 0.1], axis=1)
+    bodies_quat = np.stack([xyzw_to_wxyz(quat), np.tile([1.0, 0, 0, 0], (10, 1))], axis=1)
+    common = dict(fps=np.array(50), body_pos_w=bodies_pos, body_quat_w=bodies_quat,
+                  body_names=np.array(["pelvis", "torso"]), joint_names=np.array(NAMES))
+    np.savez(tmp_path / "holo.npz", joint_pos=qpos, **common)  # holosoma: joint_pos is the full qpos
+    np.savez(tmp_path / "bm.npz", joint_pos=joints, **common)  # BeyondMimic-style: joints only
+    expected = np.concatenate([pos, quat, joints], axis=1)
+    for name in ("holo.npz", "bm.npz"):
+        assert detect_format(tmp_path / name) == "motion-npz"
+        t = read_trajectory(tmp_path / name)
+        assert t.joint_names == NAMES and t.fps == 50.0
+        np.testing.assert_allclose(t.qpos(), expected, atol=1e-12)
+    np.savez(tmp_path / "nonames.npz", joint_pos=joints, fps=np.array(50), body_pos_w=bodies_pos,
+             body_quat_w=bodies_quat)
+    with pytest.raises(InputError, match=r"nonames\.npz.*'joint_names'"):
+        read_trajectory(tmp_path / "nonames.npz", mjcf=_mjcf(tmp_path))

@@ -109,7 +109,7 @@ def mjcf_joint_names(path: str | os.PathLike, types: tuple[str, ...] = SCALAR_JO
                     if not name:
                         raise InputError(f"{path}: an MJCF {jtype} joint has no name; joints are mapped by name")
                     names.append(name)
-            elif child.tag == "body":
+            elif child.tag in ("body", "frame"):  # MuJoCo 3 <frame> groups bodies and joints
                 walk(child, child.get("childclass", childclass))
 
     for wb in worldbodies:

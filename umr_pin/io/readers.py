@@ -13,6 +13,8 @@ name               content                                                      
 ``gmr-pkl``        GMR pickle ``{fps, root_pos, root_rot, dof_pos, ...}`` (restricted unpickler) xyzw
 ``csv``            BeyondMimic / LAFAN1 headerless CSV ``[xyz, qx qy qz qw, joints]``          xyzw
 ``protomotions-npz`` ``{base_frame_pos, base_frame_wxyz, joint_angles}``                       wxyz
+``motion-npz``     trainer npz with body states: holosoma RL export (``joint_pos`` = full qpos)  wxyz
+                   or BeyondMimic-style (root = body 0); ``joint_names`` required
 ================== =========================================================================== ======
 
 Aliases: ``mujoco-npz`` = ``umr-npz``; ``beyondmimic-csv``, ``lafan-csv`` = ``csv`` (the names of
@@ -29,7 +31,6 @@ inside npz files are read through the same restricted unpickler, never through `
 
 from __future__ import annotations
 
-import codecs
 import io
 import json
 import logging
@@ -56,7 +57,7 @@ CSV_DEFAULT_FPS = 30.0
 #: Suffix of the JSON side file that carries a CSV's joint names and fps.
 CSV_META_SUFFIX = ".json"
 
-FORMATS = ("umr-result", "umr-npz", "holosoma-npz", "gmr-pkl", "csv", "protomotions-npz")
+FORMATS = ("umr-result", "umr-npz", "holosoma-npz", "gmr-pkl", "csv", "protomotions-npz", "motion-npz")
 ALIASES = {"mujoco-npz": "umr-npz", "beyondmimic-csv": "csv", "lafan-csv": "csv"}
 
 
@@ -206,7 +207,9 @@ class Trajectory:
 # ============================================================================================ pickles
 def _latin1_encode(obj: str, encoding: str = "latin1") -> bytes:
     """``_codecs.encode`` as protocol-2 pickles use it for bytes; only the latin-1 codec is allowed."""
-    if codecs.lookup(encoding).name != "iso8859-1" or not isinstance(obj, str):
+    # compare the name itself: codecs.lookup would import modules named by the file
+    if encoding.lower().replace("-", "").replace("_", "") not in ("latin1", "iso88591", "l1") \
+            or not isinstance(obj, str):
         raise pickle.UnpicklingError(f"refusing _codecs.encode with codec {encoding!r}")
     return obj.encode("latin1")
 
@@ -395,6 +398,33 @@ def read_holosoma_npz(path: str | os.PathLike, mjcf=None, fps=None) -> Trajector
     return _from_mujoco_qpos(d["qpos"], names, mjcf, rate, path, d.get("frame_ids"), order)
 
 
+def read_motion_npz(path: str | os.PathLike, mjcf=None, fps=None) -> Trajectory:
+    """Trainer npz with body states (holosoma RL export, BeyondMimic-style): ``joint_pos``, ``body_pos_w``, ...
+
+    holosoma's ``joint_pos`` is the full MuJoCo qpos (T, 7 + n) with a w,x,y,z root while ``joint_names``
+    (n,) excludes the root.  A BeyondMimic-style ``joint_pos`` (T, n) holds only the joints; the root is
+    then body 0 of ``body_pos_w`` / ``body_quat_w`` (w,x,y,z), the articulation's root body.  The joints
+    of these files are in the simulator's articulation order, so ``joint_names`` must be stored: an MJCF
+    order would silently be wrong for them.
+    """
+    path = Path(path)
+    d = load_npz_safely(path)
+    _require(d, ("joint_pos", "fps"), path, "trainer motion npz")
+    if "joint_names" not in d:
+        raise InputError(f"{path}: key 'joint_names' is missing; a trainer npz lists its joints in the "
+                         "simulator's articulation order, so read the CSV or npz it was made from instead")
+    names = _names(d["joint_names"])
+    jp = np.asarray(d["joint_pos"], dtype=float)
+    rate = _fps(d["fps"], path)
+    if jp.ndim == 2 and jp.shape[1] in (len(names) + ROOT_NQ, len(names) + 2 * ROOT_NQ):
+        return _from_mujoco_qpos(jp, names, None, rate, path)
+    if jp.ndim == 2 and jp.shape[1] == len(names):
+        _require(d, ("body_pos_w", "body_quat_w"), path, "trainer motion npz")
+        return Trajectory(d["body_pos_w"][:, 0], wxyz_to_xyzw(d["body_quat_w"][:, 0]), jp, names, rate, str(path))
+    raise InputError(f"{path}: key 'joint_pos' has shape {jp.shape}; expected (T, {len(names)}) or "
+                     f"(T, {len(names) + ROOT_NQ}) for the {len(names)} joint names")
+
+
 def read_protomotions_npz(path: str | os.PathLike, mjcf=None, fps=None) -> Trajectory:
     """ProtoMotions' input npz ``{base_frame_pos (N,3), base_frame_wxyz (N,4), joint_angles (N,dof)}``."""
     path = Path(path)
@@ -478,6 +508,7 @@ _READERS: dict[str, Callable[..., Trajectory]] = {
     "gmr-pkl": read_gmr_pkl,
     "csv": read_csv,
     "protomotions-npz": read_protomotions_npz,
+    "motion-npz": read_motion_npz,
 }
 
 
@@ -498,12 +529,15 @@ def detect_format(path: str | os.PathLike) -> str:
             raise InputError(f"{path}: key 'format' is {fmt!r}; expected 'umr-pin/result' or a known npz layout")
         if {"base_frame_pos", "base_frame_wxyz", "joint_angles"} <= keys:
             return "protomotions-npz"
+        if {"joint_pos", "body_pos_w"} <= keys:
+            return "motion-npz"
         if "qpos" in keys and "robot_joint_names" in keys:
             return "umr-npz"
         if "qpos" in keys:
             return "holosoma-npz"
         raise InputError(f"{path}: npz with keys {sorted(keys)} is not a known trajectory layout; expected "
-                         "'qpos' (UMR/holosoma), 'base_frame_pos' (ProtoMotions) or a umr-pin result")
+                         "'qpos' (UMR/holosoma), 'base_frame_pos' (ProtoMotions), 'joint_pos' + 'body_pos_w' (trainer npz) "
+                         "or a umr-pin result")
     if head[:1] == b"\x80" or path.suffix.lower() in (".pkl", ".pickle"):
         return "gmr-pkl"
     return "csv"
