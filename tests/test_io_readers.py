@@ -109,7 +109,7 @@ def test_restricted_unpickler_refuses_code(tmp_path):
     np.lib.format.write_array(buf, np.array([_Evil(marker)], dtype=object), allow_pickle=True)
     with zipfile.ZipFile(tmp_path / "evil.npz", "w") as zf:
         zf.writestr("qpos.npy", buf.getvalue())
-    with pytest.raises(InputError, match="refusing"):
+    with pytest.raises(InputError, match=r"evil\.npz: key 'qpos': unsafe .*refusing"):
         load_npz_safely(tmp_path / "evil.npz")
     assert not marker.exists()
 

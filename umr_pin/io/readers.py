@@ -291,6 +291,8 @@ def load_npz_safely(path: str | os.PathLike) -> dict[str, np.ndarray]:
                         continue
                 with zf.open(member) as fh:
                     out[key] = np.lib.format.read_array(fh, allow_pickle=False)
+    except InputError:
+        raise
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
         raise InputError(f"{path}: not a readable .npz file ({exc})") from None
     return out
