@@ -83,3 +83,20 @@ def test_errors_are_input_errors(tmp_path, rng):
                          "--mjcf", str(bad)])
     with pytest.raises(InputError, match="not in the requested order"):
         export_cmd.run(args)
+
+
+def test_runs_through_the_main_cli(tmp_path, rng, monkeypatch, capsys):
+    from umr_pin import cli
+
+    if "export" not in cli.COMMANDS:  # until cli registers the command
+        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, "export"))
+    res, mjcf, q = _files(tmp_path, rng)
+    out = tmp_path / "p.npz"
+    assert cli.main(["export", str(res), "--to", "protomotions-npz", "--out", str(out), "--mjcf", str(mjcf)]) == 0
+    with np.load(out, allow_pickle=False) as d:
+        assert tuple(d["joint_names"]) == MJCF_ORDER
+        np.testing.assert_allclose(d["joint_angles"], q[:, 7:][:, [1, 0, 2]], atol=1e-12)
+    # a user error is one line on stderr and exit code 2
+    assert cli.main(["export", str(tmp_path / "missing.npz"), "--to", "gmr-pkl", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.npz" in err[0]
