@@ -1,0 +1,100 @@
+"""Constraint blocks: joint-limit bounds, floor rows of bound points and geometry, self-collision rows."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from umr_pin.errors import ConfigError
+from umr_pin.retarget.collision import CollisionChecker
+from umr_pin.retarget.constraints import (ConstraintRows, FloorCollision, FloorPoints, JointLimits,
+                                          SelfCollision)
+from umr_pin.retarget.points import BoundPoints
+
+
+@pytest.fixture(scope="module")
+def g1(g1_urdf):
+    model, collision, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
+    return model, CollisionChecker.build(model, collision)
+
+
+def crouched_q(model, rng, z=0.6):
+    q = pin.randomConfiguration(model, -0.8 * np.ones(model.nq), 0.8 * np.ones(model.nq))
+    q[:3] = [0.0, 0.0, z]
+    q[3:7] = [0.0, 0.0, 0.0, 1.0]
+    return q
+
+
+def small_step(model, rng, size=1e-4):
+    dq = rng.normal(size=model.nv)
+    return dq * size / np.linalg.norm(dq)
+
+
+def test_joint_limit_bounds(g1, rng):
+    model, _ = g1
+    lim = JointLimits.from_model(model, {"left_knee_joint": (0.0, 1.0)})
+    q = pin.neutral(model)
+    q[7:] = rng.uniform(-0.5, 0.5, model.nq - 7)
+    lb, ub = lim.bounds(model, q)
+    assert np.all(np.isinf(lb[:6])) and np.all(np.isinf(ub[:6]))  # root free
+    np.testing.assert_allclose(lb[6:], lim.lower[7:] - q[7:])
+    np.testing.assert_allclose(ub[6:], lim.upper[7:] - q[7:])
+    knee = model.joints[model.getJointId("left_knee_joint")]
+    assert lim.lower[knee.idx_q] == 0.0 and lim.upper[knee.idx_q] == 1.0
+    far = q.copy()
+    far[7:] = 10.0
+    clamped = lim.clamp(model, far)
+    np.testing.assert_allclose(clamped[7:], lim.upper[7:])
+    np.testing.assert_allclose(clamped[:7], far[:7])  # root untouched
+    with pytest.raises(ConfigError, match="unknown joint"):
+        JointLimits.from_model(model, {"no_such_joint": (0, 1)})
+    with pytest.raises(ConfigError, match="do not overlap"):
+        JointLimits.from_model(model, {"left_knee_joint": (5.0, 6.0)})
+
+
+def test_floor_points_rows(g1, rng):
+    model, _ = g1
+    data = model.createData()
+    n = 400
+    points = BoundPoints(rng.integers(1, model.njoints, n), rng.normal(size=(n, 3)) * 0.08, rng.normal(size=(n, 3)))
+    q = crouched_q(model, rng, z=0.45)
+    block = FloorPoints(points, z_floor=0.0, max_rows=16)
+    rows = block.rows(model, data, q)
+    kin = points.evaluate(model, data, q)
+    z = kin.positions[:, 2]
+    n_cand = int((z < 0.05).sum())
+    assert len(rows) == min(16, n_cand) and n_cand > 0
+    idx = np.argsort(z, kind="stable")[: len(rows)]
+    np.testing.assert_allclose(-rows.lower, z[idx], atol=1e-12)  # lower = z_floor - z, lowest first
+    rows2 = block.rows(model, data, q, kin)
+    np.testing.assert_allclose(rows2.A, rows.A, atol=1e-14)
+    dq = small_step(model, rng)
+    pin.forwardKinematics(model, data, pin.integrate(model, q, dq))
+    z_new = points.positions(data)[idx, 2]
+    np.testing.assert_allclose(z[idx] + rows.A @ dq, z_new, atol=1e-8)
+
+
+@pytest.mark.parametrize("kind", ["floor", "self"])
+def test_collision_rows_predict_distance_change(g1, rng, kind):
+    model, checker = g1
+    data = model.createData()
+    block = FloorCollision(checker) if kind == "floor" else SelfCollision(checker, max_rows=32)
+    q = crouched_q(model, rng, z=0.55)
+    rows = block.rows(model, data, q)
+    assert 0 < len(rows) <= block.max_rows
+    phi = block.margin - rows.lower
+    assert np.all(np.diff(phi) >= 0) and phi.max() < block.threshold
+    D = checker.distances(model, data, q, which=kind)
+    order = np.argsort(D.phi, kind="stable")[: len(rows)]
+    dq = small_step(model, rng)
+    D2 = checker.distances(model, data, pin.integrate(model, q, dq), which=kind)
+    phi2 = D2.phi[np.searchsorted(D2.pair_index, D.pair_index[order])]
+    assert np.abs(phi2 - phi).max() > 1e-6
+    np.testing.assert_allclose(phi + rows.A @ dq, phi2, atol=2e-8)
+
+
+def test_rows_violation():
+    rows = ConstraintRows(np.eye(2), np.array([0.0, -np.inf]), np.array([np.inf, 1.0]))
+    assert rows.violation(np.array([0.5, 0.5])) == 0.0
+    assert rows.violation(np.array([-0.2, 1.5])) == pytest.approx(0.5)

@@ -1,0 +1,232 @@
+"""Constraint blocks of the per-frame QP: joint-limit bounds and linearised inequality rows on dq.
+
+Every block linearises at the current q and returns either bounds ``lb <= dq <= ub`` (nv,) or rows
+``lower <= A dq <= upper`` (:class:`ConstraintRows`):
+
+JointLimits (bounds; scalar joints only, root and unlimited joints free):
+    lo_j - q_j <= dq_j <= hi_j - q_j
+FloorPoints (hard floor clearance of bound points; the <= max_rows lowest points below
+z_floor + band, ties by index):
+    z_i(q) + e_z^T J_p,i dq >= z_floor
+FloorCollision (convex collision geometry vs the floor half-space, coal witness points):
+    phi_k + n_k^T (J_w2 - J_w1) dq >= margin          (for pairs with phi_k < threshold)
+SelfCollision (convex hulls of non-adjacent links, same row form, pairs with phi_k < threshold).
+
+``phi`` is coal's signed distance (see :mod:`umr_pin.retarget.collision`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.errors import ConfigError, InputError
+from umr_pin.retarget.collision import CollisionChecker, Distances
+from umr_pin.retarget.points import BoundPoints, PointKinematics
+
+log = logging.getLogger(__name__)
+
+#: Reference floor band: points lower than z_floor + 0.05 m are candidates.
+FLOOR_BAND = 0.05
+#: Reference maximum number of floor rows.
+FLOOR_MAX_ROWS = 128
+#: Candidate threshold of collision pairs, metres.
+COLLISION_THRESHOLD = 0.1
+#: Reference self-collision margin (metres; negative: 1 mm of penetration tolerated).
+SELF_COLLISION_MARGIN = -0.001
+
+
+@dataclass(frozen=True)
+class ConstraintRows:
+    """``lower <= A dq <= upper`` (k rows).
+
+    Attributes:
+        A: (k, nv).
+        lower: (k,) (``-inf`` for none).
+        upper: (k,) (``+inf`` for none).
+        name: the block that made them (diagnostics).
+        relaxable: whether the QP may add slack to these rows when it fails.
+    """
+
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    name: str = ""
+    relaxable: bool = True
+
+    def __post_init__(self) -> None:
+        k = self.A.shape[0]
+        if self.lower.shape != (k,) or self.upper.shape != (k,):
+            raise InputError(f"ConstraintRows {self.name}: lower/upper must be ({k},)")
+
+    def __len__(self) -> int:
+        return int(self.A.shape[0])
+
+    @classmethod
+    def empty(cls, nv: int, name: str = "") -> "ConstraintRows":
+        return cls(np.zeros((0, nv)), np.zeros(0), np.zeros(0), name)
+
+    def violation(self, dq: np.ndarray) -> float:
+        """Largest violation (>= 0) of the rows at ``dq``."""
+        if len(self) == 0:
+            return 0.0
+        Ax = self.A @ dq
+        return float(max(0.0, np.max(self.lower - Ax), np.max(Ax - self.upper)))
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Position limits of the scalar joints (nq == nv == 1), as bounds on dq.
+
+    Attributes:
+        lower, upper: (nq,) position limits; ``+-inf`` (or non-finite) entries are unlimited.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def from_model(cls, model: pin.Model, overrides: Mapping[str, tuple[float, float]] | None = None,
+                   source: str = "joint_limits") -> "JointLimits":
+        """The model's limits, intersected with ``overrides`` ``{joint name: (lo, hi)}`` (radians/metres).
+
+        Raises :class:`ConfigError` for an unknown joint, a non-scalar joint, or an empty intersection.
+        """
+        lo = np.array(model.lowerPositionLimit, dtype=float)
+        hi = np.array(model.upperPositionLimit, dtype=float)
+        for name, (a, b) in (overrides or {}).items():
+            if not model.existJointName(name):
+                raise ConfigError(f"{source}: unknown joint {name!r}; expected one of the model's joint names")
+            j = model.getJointId(name)
+            if model.joints[j].nq != 1 or model.joints[j].nv != 1:
+                raise ConfigError(f"{source}: joint {name!r} is not a scalar joint and cannot take limits")
+            i = model.joints[j].idx_q
+            new_lo, new_hi = max(lo[i], float(a)), min(hi[i], float(b))
+            if not new_lo <= new_hi:
+                raise ConfigError(f"{source}: limits {a, b} of joint {name!r} do not overlap the model's "
+                                  f"[{lo[i]}, {hi[i]}]")
+            lo[i], hi[i] = new_lo, new_hi
+        return cls(lo, hi)
+
+    def _scalar(self, model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+        """(idx_q, idx_v) of the limited scalar joints."""
+        iq, iv = [], []
+        for j in range(1, model.njoints):
+            jm = model.joints[j]
+            if jm.nq == 1 and jm.nv == 1:
+                i = jm.idx_q
+                if np.isfinite(self.lower[i]) and np.isfinite(self.upper[i]) and self.lower[i] <= self.upper[i]:
+                    iq.append(i)
+                    iv.append(jm.idx_v)
+        return np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64)
+
+    def bounds(self, model: pin.Model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(lb (nv,), ub (nv,)): ``lo - q <= dq <= hi - q`` on limited scalar joints, ``-+inf`` elsewhere."""
+        iq, iv = self._scalar(model)
+        lb, ub = np.full(model.nv, -np.inf), np.full(model.nv, np.inf)
+        lb[iv] = self.lower[iq] - q[iq]
+        ub[iv] = self.upper[iq] - q[iq]
+        return lb, ub
+
+    def clamp(self, model: pin.Model, q: np.ndarray) -> np.ndarray:
+        """A copy of ``q`` with the limited scalar joints clipped into their range."""
+        iq, _ = self._scalar(model)
+        out = np.array(q, dtype=float, copy=True)
+        out[iq] = np.clip(out[iq], self.lower[iq], self.upper[iq])
+        return out
+
+
+@dataclass(frozen=True)
+class FloorPoints:
+    """Hard floor clearance of bound points (reference mode ``surface_slots_all``).
+
+    Attributes:
+        points: the bound-point set checked (typically every robot surface point).
+        z_floor: floor height, metres.
+        band: points lower than ``z_floor + band`` are candidates (metres).
+        max_rows: at most this many (the lowest) rows.
+    """
+
+    points: BoundPoints
+    z_floor: float = 0.0
+    band: float = FLOOR_BAND
+    max_rows: int = FLOOR_MAX_ROWS
+
+    def select(self, z: np.ndarray) -> np.ndarray:
+        """Indices of the active points for heights ``z`` (N,): lowest first, ties by index."""
+        cand = np.flatnonzero(z < self.z_floor + self.band)
+        order = np.lexsort((cand, z[cand]))
+        return cand[order[: self.max_rows]]
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+             kin: PointKinematics | None = None) -> ConstraintRows:
+        """The floor rows at q.  ``kin`` (all points at q) avoids recomputation."""
+        if kin is not None:
+            idx = self.select(kin.positions[:, 2])
+            z, Jz = kin.positions[idx, 2], kin.Jp[idx, 2, :]
+        else:
+            pin.computeJointJacobians(model, data, q)
+            idx = self.select(self.points.positions(data)[:, 2])
+            k = self.points.evaluate(model, data, idx=idx, update=False)
+            z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
+        return ConstraintRows(Jz, self.z_floor - z, np.full(len(idx), np.inf), "floor_points")
+
+
+def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float, max_rows: int,
+                   name: str) -> ConstraintRows:
+    order = np.argsort(D.phi, kind="stable")[:max_rows]
+    D = D.select(order)
+    A = D.jacobians(model, data)
+    return ConstraintRows(A, margin - D.phi, np.full(len(D.phi), np.inf), name)
+
+
+@dataclass(frozen=True)
+class FloorCollision:
+    """Convex collision geometry stays above the floor: phi + dphi >= margin.
+
+    Attributes:
+        checker: a :class:`CollisionChecker` built with ``floor=True`` (its ``z_floor`` is the floor).
+        margin: metres (0: touching allowed, no penetration).
+        threshold: pairs with phi below it get a row (metres).
+        max_rows: at most this many rows (the closest).
+    """
+
+    checker: CollisionChecker = field(repr=False)
+    margin: float = 0.0
+    threshold: float = COLLISION_THRESHOLD
+    max_rows: int = 64
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+             kin: PointKinematics | None = None) -> ConstraintRows:
+        """Rows at q (runs ``computeJointJacobians``)."""
+        pin.computeJointJacobians(model, data, q)
+        D = self.checker.distances(model, data, threshold=self.threshold, which="floor")
+        return _distance_rows(model, data, D, self.margin, self.max_rows, "floor_collision")
+
+
+@dataclass(frozen=True)
+class SelfCollision:
+    """Non-adjacent links' convex hulls keep apart: phi + n^T (J_w2 - J_w1) dq >= margin.
+
+    Attributes:
+        checker: a :class:`CollisionChecker` built with ``self_collision=True``.
+        margin: metres (reference -0.001).
+        threshold: candidate distance (metres).
+        max_rows: at most this many rows (the closest pairs).
+    """
+
+    checker: CollisionChecker = field(repr=False)
+    margin: float = SELF_COLLISION_MARGIN
+    threshold: float = COLLISION_THRESHOLD
+    max_rows: int = 64
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+             kin: PointKinematics | None = None) -> ConstraintRows:
+        """Rows at q (runs ``computeJointJacobians``)."""
+        pin.computeJointJacobians(model, data, q)
+        D = self.checker.distances(model, data, threshold=self.threshold, which="self")
+        return _distance_rows(model, data, D, self.margin, self.max_rows, "self_collision")
