@@ -98,6 +98,7 @@ def test_mujoco_npz_has_the_umr_keys(tmp_path, rng):
         np.testing.assert_array_equal(d["frame_ids"], r.frame_ids)
         assert float(d["fps"][0]) == 30.0 and float(d["smpl_scale"][0]) == pytest.approx(0.8)
         assert str(d["robot_name"]) == "toy" and str(d["source_data"]) == "walk.bvh"
+        assert str(d["robot_xml"]).endswith("toy.xml") and str(d["source_format"]) == "bvh"
         # joint columns are the model columns permuted by name
         perm = [MODEL.index(n) for n in MJCF_ORDER]
         np.testing.assert_allclose(d["qpos"][:, 7:], r.joints[:, perm], atol=0)

@@ -152,7 +152,10 @@ def export(result: RetargetResult | Trajectory, fmt: str, path: str | os.PathLik
     path = Path(path)
     rate = fps if fps is not None else _DEFAULT_FPS[fmt]
     traj = prepare(result, rate, joint_order, mjcf)
-    _WRITERS[fmt](traj, path, _meta(result))
+    meta = _meta(result)
+    if mjcf is not None:
+        meta["robot_xml"] = str(mjcf)  # UMR's key names the MJCF whose joint order the file follows
+    _WRITERS[fmt](traj, path, meta)
     log.info("exported %d frames at %g fps (%d joints) to %s as %s", traj.n_frames, traj.fps, traj.n_joints,
              path, fmt)
     return path
