@@ -1,0 +1,30 @@
+"""Stage I: a learned point correspondence between a human template and a robot surface.
+
+Pipeline on plain arrays (the caller supplies meshes in the world frame of :mod:`umr_pin.conventions`)::
+
+    sample_even (both surfaces)  ->  CanonicalFrame (centre at the pelvis, divide by height)
+    geodesic_knn (human samples) ->  train_correspondence  ->  bind_to_mesh (robot: link; human: triangle)
+    cache_key / save_correspondence / load_correspondence;  quality measures.
+"""
+
+from .binding import MeshBinding, bind_to_mesh, interpolate, point_labels, vertex_normals
+from .cache import FORMAT_VERSION, cache_key, load_correspondence, save_correspondence
+from .canonical import CanonicalFrame, body_height, pelvis_center_from_segments, template_order
+from .geodesic import edge_pairs, geodesic_knn, sample_graph
+from .losses import (EdgeSmoothness, chamfer_loss, edge_smoothness_loss, repulsion_loss)
+from .network import PointNetEncoder, TemplateResidualAE
+from .quality import coverage, normalized_chamfer, segment_link_share, segment_link_table
+from .sampling import SurfaceSamples, face_areas, farthest_point_sampling, sample_even, sample_surface
+from .train import TrainSettings, augment, train_correspondence
+
+__all__ = [
+    "MeshBinding", "bind_to_mesh", "interpolate", "point_labels", "vertex_normals",
+    "FORMAT_VERSION", "cache_key", "load_correspondence", "save_correspondence",
+    "CanonicalFrame", "body_height", "pelvis_center_from_segments", "template_order",
+    "edge_pairs", "geodesic_knn", "sample_graph",
+    "EdgeSmoothness", "chamfer_loss", "edge_smoothness_loss", "repulsion_loss",
+    "PointNetEncoder", "TemplateResidualAE",
+    "coverage", "normalized_chamfer", "segment_link_share", "segment_link_table",
+    "SurfaceSamples", "face_areas", "farthest_point_sampling", "sample_even", "sample_surface",
+    "TrainSettings", "augment", "train_correspondence",
+]

@@ -1,0 +1,90 @@
+"""Quality measures of a Stage I correspondence.
+
+* Height-normalised Chamfer (distances, not squared, so it reads as a fraction of the height)::
+
+      C = ( mean_i min_j |a_i - b_j| + mean_j min_i |a_i - b_j| ) / (2 h)
+
+* Coverage: the share of robot surface samples that have a correspondence point within
+  ``threshold x h`` (default 3 % of the height). Low coverage means parts of the robot (a hand, a foot)
+  received no slots and cannot be driven.
+* Per-segment link statistics: for each human segment, which robot links its slots landed on.
+"""
+
+from __future__ import annotations
+
+from typing import Collection, Mapping
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from umr_pin.errors import InputError
+from umr_pin.sources.segments import INDEX, SEGMENTS
+
+#: Default coverage radius as a fraction of the body height.
+COVERAGE_THRESHOLD = 0.03
+
+
+def _cloud(x: np.ndarray, name: str) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3 or len(x) == 0:
+        raise InputError(f"{name} must be a non-empty (N, 3) array, got {x.shape}")
+    return x
+
+
+def normalized_chamfer(a: np.ndarray, b: np.ndarray, height: float) -> float:
+    """Symmetric mean nearest-neighbour distance between (N, 3) ``a`` and (M, 3) ``b``, over 2 ``height``."""
+    a, b = _cloud(a, "a"), _cloud(b, "b")
+    if not height > 0:
+        raise InputError(f"height must be positive, got {height}")
+    d_ab, _ = cKDTree(b).query(a)
+    d_ba, _ = cKDTree(a).query(b)
+    return float((d_ab.mean() + d_ba.mean()) / (2.0 * height))
+
+
+def coverage(surface_points: np.ndarray, correspondence_points: np.ndarray, height: float,
+             threshold: float = COVERAGE_THRESHOLD) -> float:
+    """Share in [0, 1] of ``surface_points`` (M, 3) within ``threshold * height`` of a correspondence point."""
+    s, c = _cloud(surface_points, "surface_points"), _cloud(correspondence_points, "correspondence_points")
+    d, _ = cKDTree(c).query(s)
+    return float(np.mean(d <= threshold * height))
+
+
+def segment_link_table(labels: np.ndarray, link_ids: np.ndarray, n_links: int) -> np.ndarray:
+    """(19, n_links) int counts: row s, column l = slots of segment s bound to link l."""
+    lab = np.asarray(labels, dtype=np.int64)
+    link = np.asarray(link_ids, dtype=np.int64)
+    if lab.shape != link.shape or lab.ndim != 1:
+        raise InputError(f"labels and link_ids must be equal-length 1-D arrays, got {lab.shape}, {link.shape}")
+    table = np.zeros((len(SEGMENTS), n_links), dtype=np.int64)
+    np.add.at(table, (lab, link), 1)
+    return table
+
+
+def segment_link_share(labels: np.ndarray, link_ids: np.ndarray,
+                       link_set: Mapping[str | int, Collection[int]]) -> dict[str, float]:
+    """For each segment of ``link_set``, the share of its slots bound to one of the links it names.
+
+    Args:
+        labels: (N,) int segment label of each slot (the human side).
+        link_ids: (N,) int robot link of each slot.
+        link_set: segment (name or label) -> the link ids where that segment is expected, e.g.
+            ``{"leftHand": {left_wrist_link, left_hand_link}}``.
+
+    Returns:
+        segment name -> share in [0, 1]; ``nan`` for a segment without slots.
+    """
+    lab = np.asarray(labels, dtype=np.int64)
+    link = np.asarray(link_ids, dtype=np.int64)
+    if lab.shape != link.shape:
+        raise InputError(f"labels and link_ids must have the same shape, got {lab.shape}, {link.shape}")
+    out: dict[str, float] = {}
+    for seg, links in link_set.items():
+        if isinstance(seg, str):
+            if seg not in INDEX:
+                raise InputError(f"segment_link_share: unknown segment {seg!r}; expected a name of SEGMENTS")
+            idx, name = INDEX[seg], seg
+        else:
+            idx, name = int(seg), SEGMENTS[int(seg)]
+        mine = lab == idx
+        out[name] = float(np.isin(link[mine], np.fromiter(links, dtype=np.int64)).mean()) if mine.any() else float("nan")
+    return out
