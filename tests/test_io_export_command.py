@@ -18,9 +18,9 @@ MJCF_ORDER = ("a_joint", "b_joint", "c_joint")
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog="umr-pin")
-    export_cmd.add_parser(parser.add_subparsers(dest="command"))
-    return parser
+    from umr_pin.cli import build_parser
+
+    return build_parser()
 
 
 def _files(tmp_path, rng, T=9, fps=60.0):
@@ -88,8 +88,6 @@ def test_errors_are_input_errors(tmp_path, rng):
 def test_runs_through_the_main_cli(tmp_path, rng, monkeypatch, capsys):
     from umr_pin import cli
 
-    if "export" not in cli.COMMANDS:  # until cli registers the command
-        monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, "export"))
     res, mjcf, q = _files(tmp_path, rng)
     out = tmp_path / "p.npz"
     assert cli.main(["export", str(res), "--to", "protomotions-npz", "--out", str(out), "--mjcf", str(mjcf)]) == 0

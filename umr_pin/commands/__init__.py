@@ -6,4 +6,5 @@ A command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run
 
 COMMANDS: tuple[str, ...] = (
     "robots",
+    "export",
 )

@@ -43,15 +43,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"auto, {', '.join((*READ_FORMATS, *ALIASES))}")
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``export`` on an ``argparse`` subparsers object and return its parser."""
-    p = subparsers.add_parser(NAME, help=HELP, description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    p.set_defaults(_run=run)
-    return p
-
-
 def run(args: argparse.Namespace) -> int:
     """Read ``args.result``, export it to ``args.out`` as ``args.to``; returns 0."""
     from umr_pin.io.exporters import export
