@@ -60,7 +60,7 @@ def test_every_rotation_order_matches_scipy_intrinsic_euler(tmp_path, rng, order
 
 
 def test_listed_order_is_composed_left_to_right_by_hand():
-    # Z 90 then X 90 (intrinsic): Rz(90) @ Rx(90) takes +z to -x... check against explicit matrices.
+    # "Zrotation Xrotation" at 90, 90: R = Rz(90) @ Rx(90); Rx takes +z to -y, then Rz takes -y to +x.
     c, s = 0.0, 1.0
     Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     Rx = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
@@ -119,6 +119,19 @@ def test_mixed_channel_orders_in_one_file(tmp_path, rng):
     Rarm = Rotation.from_euler("ZXY", angles[:, 6:9], degrees=True).as_matrix()
     np.testing.assert_allclose(p[:, clip.index("Leg_end")], R0 @ [0, -2, 0] + R0 @ Rleg @ [0, -2, 0], atol=1e-9)
     np.testing.assert_allclose(p[:, clip.index("Arm_end")], R0 @ [1, 1, 0] + R0 @ Rarm @ [2, 0, 0], atol=1e-9)
+
+
+def test_braces_on_the_keyword_line_and_names_with_spaces(tmp_path):
+    text = "\n".join([
+        "HIERARCHY", "ROOT Bip01 Pelvis {", "OFFSET 0 0 0 CHANNELS 3 Xrotation Yrotation Zrotation",
+        "JOINT Bip01 L Thigh {", "OFFSET 0 -1 0", "CHANNELS 1 Xrotation", "End Site { OFFSET 0 -2 0 }", "}", "}",
+        "MOTION", "Frames: 1", "Frame Time: 0.5", "0 0 90 90"]) + "\n"
+    clip = read_bvh(_write(tmp_path, text))
+    assert clip.names == ("Bip01 Pelvis", "Bip01 L Thigh", "Bip01 L Thigh_end")
+    p, _ = clip.fk()
+    # Rz(90) takes -y to +x; the thigh's Rx(90) takes (0, -2, 0) to (0, 0, -2), unchanged by Rz
+    np.testing.assert_allclose(p[0], [[0, 0, 0], [1, 0, 0], [1, 0, -2]], atol=1e-12)
+    assert clip.fps == 2.0
 
 
 def test_crlf_and_tabs_parse_the_same(tmp_path, rng):

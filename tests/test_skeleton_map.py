@@ -126,6 +126,21 @@ def test_fallback_reads_shoulder_as_clavicle_next_to_an_upper_arm():
     assert m.canonical_to_source["LeftArm"] == "left_upperarm"
 
 
+def test_fallback_reads_3dsmax_biped_names():
+    names = ["Bip01", "Bip01 Pelvis", "Bip01 Spine", "Bip01 Spine1", "Bip01 Neck", "Bip01 Head", "Bip01 HeadNub"]
+    for s in "LR":
+        names += [f"Bip01 {s} {part}" for part in ("Thigh", "Calf", "Foot", "Toe0", "Toe0Nub", "Clavicle",
+                                                  "UpperArm", "Forearm", "Hand")]
+    m = map_skeleton(names)
+    c2s = m.canonical_to_source
+    assert m.family == "fallback"
+    assert c2s["Hips"] == "Bip01 Pelvis" and c2s["Head"] == "Bip01 Head"
+    assert c2s["LeftUpLeg"] == "Bip01 L Thigh" and c2s["RightLeg"] == "Bip01 R Calf"
+    assert c2s["LeftToeBase"] == "Bip01 L Toe0" and c2s["RightShoulder"] == "Bip01 R Clavicle"
+    assert c2s["LeftArm"] == "Bip01 L UpperArm" and c2s["LeftForeArm"] == "Bip01 L Forearm"
+    assert (c2s["Spine"], c2s["Spine1"]) == ("Bip01 Spine", "Bip01 Spine1")
+
+
 def test_missing_essential_bones_are_listed():
     names = [n for n in CMU_3DSMAX if n not in ("LeftWrist", "Head", "RightKnee")]
     with pytest.raises(InputError) as err:

@@ -74,6 +74,8 @@ _UPRIGHT_AXIS_COS = 0.85
 _UPRIGHT_BODY_COS = 0.8
 #: How many evenly spaced frames to try after the rest pose and frame 0 when looking for an upright pose.
 _EXTRA_POSES = 8
+#: Motion lines converted to numbers at a time while parsing.
+_PARSE_BLOCK = 2048
 #: Relative distance to an integer below which 1 / frame_time is snapped (".0083333" -> 120 fps).
 _FPS_SNAP = 1e-4
 
@@ -104,17 +106,24 @@ class BvhClip:
     _position_index: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        parents = np.asarray(self.parents, dtype=np.int64)
-        offsets = np.asarray(self.offsets, dtype=float)
-        motion = np.asarray(self.motion, dtype=float)
+        # Private read-only copies: the clip never aliases (or freezes) the caller's arrays.
+        parents = np.array(self.parents, dtype=np.int64)
+        offsets = np.array(self.offsets, dtype=float)
+        motion = np.array(self.motion, dtype=float)
         J = len(self.names)
+        for name, chans in zip(self.names, self.channels):
+            if any(c not in CHANNEL_NAMES for c in chans) or len(set(chans)) != len(chans):
+                raise InputError(f"{self.path}: joint {name!r} has channels {chans}, expected distinct names "
+                                 f"from {', '.join(CHANNEL_NAMES)}")
+        if not (self.frame_time > 0 and math.isfinite(self.frame_time)):
+            raise InputError(f"{self.path}: frame_time must be a positive number of seconds, got {self.frame_time}")
         if parents.shape != (J,) or offsets.shape != (J, 3) or len(self.channels) != J:
             raise InputError(f"{self.path}: names, parents (J,), offsets (J, 3) and channels must agree on J = {J}")
         if np.any(parents >= np.arange(J)):
             raise InputError(f"{self.path}: every joint's parent must come before it in the joint list")
         n_channels = sum(len(c) for c in self.channels)
-        if motion.ndim != 2 or motion.shape[1] != n_channels:
-            raise InputError(f"{self.path}: motion must be (T, {n_channels}), got {motion.shape}")
+        if motion.ndim != 2 or motion.shape[1] != n_channels or motion.shape[0] == 0:
+            raise InputError(f"{self.path}: motion must be (T >= 1, {n_channels}), got {motion.shape}")
         for arr in (parents, offsets, motion):
             arr.setflags(write=False)
         object.__setattr__(self, "parents", parents)
@@ -186,16 +195,17 @@ class BvhClip:
 
         Joints without rotation channels (End Sites, position-only joints) get the identity.
         """
-        from scipy.spatial.transform import Rotation
-
         m = self._motion_rows(frames)
         T = len(m)
         R = np.broadcast_to(np.eye(3), (T, self.n_joints, 3, 3)).copy()
         for seq, joints, cols in self._rotation_groups:
-            angles = m[:, cols].reshape(-1, len(seq))  # (T * nj, k) degrees
-            # Uppercase sequence = intrinsic rotations in the listed order: R = R_A1 R_A2 R_A3.
-            mats = Rotation.from_euler(seq, angles, degrees=True).as_matrix()
-            R[:, joints] = mats.reshape(T, len(joints), 3, 3)
+            angles = np.deg2rad(m[:, cols])  # (T, nj, k)
+            # Not scipy's Rotation.from_euler(seq.upper()) (same matrices): it costs ~2.5 us per rotation
+            # here, 7 s for a ten-minute clip, against ~0.3 us for these closed-form products.
+            mats = _axis_rotation(seq[0], angles[..., 0])
+            for k in range(1, len(seq)):
+                mats = mats @ _axis_rotation(seq[k], angles[..., k])
+            R[:, joints] = mats
         return R
 
     def local_translations(self, frames: Sequence[int] | np.ndarray | slice | None = None) -> np.ndarray:
@@ -208,20 +218,27 @@ class BvhClip:
         return t
 
     def fk(self, frames: Sequence[int] | np.ndarray | slice | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """World joint positions (T, J, 3) and rotations (T, J, 3, 3) in the file's frame and units."""
+        """World joint positions (T, J, 3) and rotations (T, J, 3, 3) in the file's frame and units.
+
+        Memory is about 250 bytes per joint and frame while computing: pass ``frames`` in chunks
+        (a slice or index array) for long clips.
+        """
         return self._chain(self.local_rotations(frames), self.local_translations(frames))
 
     def _chain(self, R_local: np.ndarray, t_local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        W = np.empty_like(R_local)
-        p = np.empty_like(t_local)
+        # Joint-major copies keep each joint's (T, 3, 3) block contiguous (3x faster products).
+        Rl = np.ascontiguousarray(R_local.transpose(1, 0, 2, 3))
+        tl = np.ascontiguousarray(t_local.transpose(1, 0, 2))
+        W = np.empty_like(Rl)
+        p = np.empty_like(tl)
         for j, parent in enumerate(self.parents):  # parents come first: one pass over joints
             if parent < 0:
-                W[:, j] = R_local[:, j]
-                p[:, j] = t_local[:, j]
+                W[j] = Rl[j]
+                p[j] = tl[j]
             else:
-                W[:, j] = W[:, parent] @ R_local[:, j]
-                p[:, j] = p[:, parent] + (W[:, parent] @ t_local[:, j, :, None])[..., 0]
-        return p, W
+                np.matmul(W[parent], Rl[j], out=W[j])
+                p[j] = p[parent] + np.einsum("tab,tb->ta", W[parent], tl[j])
+        return np.ascontiguousarray(p.transpose(1, 0, 2)), np.ascontiguousarray(W.transpose(1, 0, 2, 3))
 
     def rest_world_rotations(self) -> np.ndarray:
         """World rotations (J, 3, 3) of the rest pose (every rotation channel zero): the identity."""
@@ -257,6 +274,20 @@ class BvhClip:
             if self.parents[k] >= 0 and inside[self.parents[k]]:
                 inside[k] = True
         return np.flatnonzero(inside)
+
+
+def _axis_rotation(axis: str, angle: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) by ``angle`` (...) radians about the coordinate axis ``'X'``, ``'Y'`` or ``'Z'``."""
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.zeros(angle.shape + (3, 3))
+    i = _AXIS_INDEX[axis]
+    j, k = (i + 1) % 3, (i + 2) % 3  # (j, k) is right-handed after i: R maps e_j -> c e_j + s e_k
+    R[..., i, i] = 1.0
+    R[..., j, j] = c
+    R[..., k, k] = c
+    R[..., k, j] = s
+    R[..., j, k] = -s
+    return R
 
 
 # ====================================================================== parsing
@@ -445,30 +476,53 @@ def _parse_motion(lines: list[str], motion_line: int, n_channels: int, path: str
     if not (frame_time > 0 and math.isfinite(frame_time)):
         raise InputError(f"{path}, line {i}: expected a positive frame time in seconds, got {time_text!r}")
 
-    numbers = [(k, line.split()) for k, line in enumerate(lines[i:], start=i + 1)]
-    numbers = [(k, words) for k, words in numbers if words]
-    for k, words in numbers:
+    motion = np.empty((n_frames, n_channels))
+    block: list[list[str]] = []
+    block_lines: list[int] = []
+    row = 0
+
+    def flush() -> None:
+        nonlocal row
+        try:
+            values = np.array(block, dtype=float)
+        except ValueError:
+            for k, words in zip(block_lines, block):
+                for w in words:
+                    try:
+                        float(w)
+                    except ValueError:
+                        raise InputError(f"{path}, line {k}: expected a number, got {w!r}") from None
+            raise
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            k = block_lines[int(np.argmax(bad))]
+            raise InputError(f"{path}, line {k}: expected finite channel values, got NaN or infinity")
+        motion[row:row + len(block)] = values
+        row += len(block)
+        block.clear()
+        block_lines.clear()
+
+    last = i
+    for k, line in enumerate(lines[i:], start=i + 1):
+        words = line.split()
+        if not words:
+            continue
         if len(words) != n_channels:
             raise InputError(f"{path}, line {k}: expected {n_channels} channel values (as the hierarchy declares), "
                              f"got {len(words)}")
-    if len(numbers) != n_frames:
-        last = numbers[-1][0] if numbers else i
-        raise InputError(f"{path}, line {last}: 'Frames: {n_frames}' disagrees with the {len(numbers)} motion "
-                         "lines in the file")
-    try:
-        motion = np.array([words for _, words in numbers], dtype=float)
-    except ValueError:
-        for k, words in numbers:
-            for w in words:
-                try:
-                    float(w)
-                except ValueError:
-                    raise InputError(f"{path}, line {k}: expected a number, got {w!r}") from None
-        raise
-    bad = ~np.isfinite(motion).all(axis=1)
-    if bad.any():
-        k = numbers[int(np.argmax(bad))][0]
-        raise InputError(f"{path}, line {k}: expected finite channel values, got NaN or infinity")
+        if row + len(block) == n_frames:
+            raise InputError(f"{path}, line {k}: 'Frames: {n_frames}' disagrees with the motion lines, "
+                             f"this is line {n_frames + 1} of motion")
+        block.append(words)
+        block_lines.append(k)
+        last = k
+        if len(block) == _PARSE_BLOCK:  # bounded memory: strings of one block at a time
+            flush()
+    if block:
+        flush()
+    if row != n_frames:
+        raise InputError(f"{path}, line {last}: 'Frames: {n_frames}' disagrees with the {row} motion lines "
+                         "in the file")
     return motion, frame_time
 
 
@@ -574,13 +628,11 @@ def _upright(pose: np.ndarray, hips: int, head: int, feet: list[int], up: np.nda
     foot = pose[feet].mean(axis=0)
     body = pose[head] - foot
     trunk, legs = pose[head] - pose[hips], pose[hips] - foot
-    norms = np.linalg.norm(body) * np.linalg.norm(trunk) * np.linalg.norm(legs)
-    if norms <= 0 or trunk @ legs < _UPRIGHT_BODY_COS * np.linalg.norm(trunk) * np.linalg.norm(legs):
+    n_body, n_trunk, n_legs = np.linalg.norm(body), np.linalg.norm(trunk), np.linalg.norm(legs)
+    if min(n_body, n_trunk, n_legs) <= 0 or trunk @ legs < _UPRIGHT_BODY_COS * n_trunk * n_legs:
         return None
     axis = parse_up_axis(up_axis_name(body)) if up is None else up
-    if body @ axis < _UPRIGHT_AXIS_COS * np.linalg.norm(body):
-        return None
-    return axis
+    return axis if body @ axis >= _UPRIGHT_AXIS_COS * n_body else None
 
 
 def detect_units(clip: BvhClip, mapping: SkeletonMapping, unit: float | None = None,

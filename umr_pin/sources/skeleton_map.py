@@ -19,11 +19,14 @@ Which source bone plays which canonical role when the rigs differ (documented ch
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 from typing import Sequence
 
 from umr_pin.errors import InputError
+
+log = logging.getLogger(__name__)
 
 def _sided(side: str, part: str) -> str:
     short = side[0]  # "L" / "R"
@@ -150,13 +153,23 @@ _LIMB_KEYWORDS: tuple[tuple[str, str], ...] = (
 _SIDE_WORDS = (("left", "Left"), ("right", "Right"), ("l", "Left"), ("r", "Right"))
 
 
+def _tails(name: str) -> list[str]:
+    """Lower-case joins of the name's trailing words, longest first, trailing digits dropped.
+
+    ``"Bip01 L Toe0"`` -> ``["bip01ltoe", "ltoe", "toe"]``; ``"thigh_l"`` -> ``["thighl", "l"]``.
+    """
+    words = [w for w in re.split(r"[\s_.\-|]+", _key(name)) if w]
+    return [re.sub(r"\d+$", "", "".join(words[k:])) for k in range(len(words))]
+
+
 def _limb(name: str) -> tuple[str, str, int] | None:
-    """(side, part, keyword rank) of a limb joint name such as ``L_Thigh``, ``thigh.r``, ``LeftKnee``."""
-    raw = _key(name)
-    flat = re.sub(r"[\s_.\-]", "", raw)
+    """(side, part, keyword rank) of a limb joint name such as ``L_Thigh``, ``thigh.r``, ``LeftKnee``,
+    ``Bip01 L UpperArm``: some trailing words of the name must read exactly side + keyword or
+    keyword + side."""
+    tails = _tails(name)
     for rank, (word, part) in enumerate(_LIMB_KEYWORDS):
         for side_word, side in _SIDE_WORDS:
-            if flat in (side_word + word, word + side_word):
+            if side_word + word in tails or word + side_word in tails:
                 return side, part, rank
     return None
 
@@ -186,7 +199,7 @@ def _keyword_mapping(names: Sequence[str]) -> dict[str, str]:
 
     center = [n for n in names if not _is_end(n) and _limb(n) is None]
     flat = {n: re.sub(r"[\s_.\-]", "", _key(n)) for n in center}
-    hips = [n for n in center if flat[n] in ("hips", "hip", "pelvis")]
+    hips = [n for n in center if {"hips", "hip", "pelvis"} & set(_tails(n))]
     if hips:
         mapping["Hips"] = hips[0]
     spine = [n for n in center if re.search(r"spine|chest|back|torso|abdomen", flat[n])]
@@ -196,7 +209,7 @@ def _keyword_mapping(names: Sequence[str]) -> dict[str, str]:
     necks = [n for n in center if "neck" in flat[n]]
     for canonical, n in zip(("Neck", "Neck1"), necks):
         mapping[canonical] = n
-    heads = [n for n in center if flat[n] == "head"]
+    heads = [n for n in center if "head" in _tails(n)]
     if heads:
         mapping["Head"] = heads[0]
     return mapping
@@ -243,5 +256,7 @@ def map_skeleton(names: Sequence[str], source: str = "skeleton") -> SkeletonMapp
         raise InputError(f"{source}: the skeleton ({family} names) has no joint for the essential bones "
                          f"{', '.join(missing)}; rename its joints to a known family (CMU, LAFAN1, Mixamo)")
     ordered = {c: mapping[c] for c in CANONICAL if c in mapping}
-    return SkeletonMapping(family=family, canonical_to_source=ordered,
-                           unmapped=tuple(c for c in CANONICAL if c not in mapping))
+    unmapped = tuple(c for c in CANONICAL if c not in mapping)
+    log.info("%s: %s skeleton, %d of %d canonical bones mapped%s", source, family, len(ordered), len(CANONICAL),
+             f" (unmapped: {', '.join(unmapped)})" if unmapped else "")
+    return SkeletonMapping(family=family, canonical_to_source=ordered, unmapped=unmapped)
