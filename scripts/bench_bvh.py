@@ -14,14 +14,14 @@ from pathlib import Path
 
 def bench_bvh(path: str | Path, repeat: int = 72, chunk: int = 4096) -> dict[str, float]:
     """Seconds to read, run FK over (in chunks of ``chunk`` frames), map and detect units of a long clip."""
+    from dataclasses import replace
+
     import numpy as np
 
     from umr_pin.sources.bvh import detect_units, read_bvh, write_bvh
     from umr_pin.sources.skeleton_map import map_skeleton
 
     base = read_bvh(path)
-    from dataclasses import replace
-
     long = replace(base, motion=np.tile(base.motion, (repeat, 1)))
     out: dict[str, float] = {"frames": float(long.n_frames), "joints": float(long.n_joints)}
     with tempfile.TemporaryDirectory() as tmp:

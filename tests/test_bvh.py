@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -12,7 +11,14 @@ from scipy.spatial.transform import Rotation
 
 from umr_pin.errors import InputError
 from umr_pin.sources.bvh import (
-    CMU_UNIT, BvhClip, detect_units, facing_direction, heading_alignment, read_bvh, up_rotation, write_bvh,
+    CMU_UNIT,
+    BvhClip,
+    detect_units,
+    facing_direction,
+    heading_alignment,
+    read_bvh,
+    up_rotation,
+    write_bvh,
 )
 from umr_pin.sources.skeleton_map import map_skeleton
 
