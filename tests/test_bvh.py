@@ -401,6 +401,16 @@ def test_cmu_stance_foot_stays_near_the_floor(cmu):
     assert 0.8 < np.median(hips) < 1.1
 
 
+def test_cmu_walk_goes_forward_after_heading_alignment(cmu):
+    m = map_skeleton(cmu.names)
+    unit, up = detect_units(cmu, m)
+    H = heading_alignment(cmu, m, up)
+    np.testing.assert_allclose(H @ facing_direction(cmu, m, up), [1, 0, 0], atol=1e-12)
+    p, _ = cmu.to_world([0, cmu.n_frames - 1], unit, up, heading=H)
+    step = p[1, 0] - p[0, 0]  # the subject starts, walks and stops: the hips travel ~2.5 m forward
+    assert step[0] > 2.0 and abs(step[0]) > 3 * abs(step[1])
+
+
 def _reexpressed(clip: BvhClip, A: np.ndarray, scale: float) -> BvhClip:
     """The same motion written in the frame ``x' = scale * A x``: offsets and positions rotated and scaled,
     every local rotation conjugated ``A R A^T`` and written back as Euler angles in the joint's own order."""
