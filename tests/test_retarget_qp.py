@@ -1,0 +1,115 @@
+"""StepQP: known answers (unconstrained, box, rows, trust region), reuse, padding and fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear, minimize
+
+from umr_pin.errors import ConfigError
+from umr_pin.retarget.constraints import ConstraintRows
+from umr_pin.retarget.qp import (FLAG_FALLBACK, FLAG_RELAXED, FLAG_TRUST_REGION, QPSettings, StepQP)
+
+NV = 35
+NO_TRUST = QPSettings(trust_radius=np.inf, max_rows=40)
+
+
+def problem(rng, m=120, scale=1.0):
+    return rng.normal(size=m) * scale, rng.normal(size=(m, NV))
+
+
+def lm_reference(r, J, mask, eta, mu=0.01):
+    """Exact trust-region step without constraints: bisection on lambda with dense solves."""
+    H, g = J.T @ J + mu * np.eye(NV), J.T @ r
+    lo, hi = 0.0, 1e8
+    for _ in range(200):
+        lam = 0.5 * (lo + hi)
+        d = -np.linalg.solve(H + lam * np.diag(mask.astype(float)), g)
+        lo, hi = (lam, hi) if np.linalg.norm(d[mask]) > eta else (lo, lam)
+    return d
+
+
+def test_unconstrained_and_box(rng):
+    r, J = problem(rng)
+    qp = StepQP(NV, settings=NO_TRUST)
+    res = qp.solve(r, J)
+    np.testing.assert_allclose(res.dq, -np.linalg.solve(J.T @ J + 0.01 * np.eye(NV), J.T @ r), atol=1e-8)
+    assert res.flags == 0 and res.lam == 0.0
+    lb, ub = -0.05 * np.ones(NV), 0.05 * np.ones(NV)
+    lb[:6], ub[:6] = -np.inf, np.inf
+    res = qp.solve(r, J, lb, ub)
+    A = np.vstack([J, 0.1 * np.eye(NV)])
+    ref = lsq_linear(A, np.concatenate([-r, np.zeros(NV)]), bounds=(lb, ub), tol=1e-12).x
+    np.testing.assert_allclose(res.dq, ref, atol=1e-6)
+    assert np.any(np.isclose(np.abs(res.dq[6:]), 0.05))  # some bounds are active
+
+
+def test_inequality_rows_match_slsqp(rng):
+    r, J = problem(rng, scale=0.3)
+    C = rng.normal(size=(10, NV))
+    rows = [ConstraintRows(C[:6], np.full(6, 0.2), np.full(6, np.inf), "a"),
+            ConstraintRows(C[6:], np.full(4, -np.inf), np.full(4, -0.1), "b")]
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    H, g = J.T @ J + 0.01 * np.eye(NV), J.T @ r
+    cons = [{"type": "ineq", "fun": lambda x: C[:6] @ x - 0.2, "jac": lambda x: C[:6]},
+            {"type": "ineq", "fun": lambda x: -0.1 - C[6:] @ x, "jac": lambda x: -C[6:]}]
+    ref = minimize(lambda x: 0.5 * x @ H @ x + g @ x, np.zeros(NV), jac=lambda x: H @ x + g,
+                   constraints=cons, method="SLSQP", options={"ftol": 1e-14, "maxiter": 500}).x
+    np.testing.assert_allclose(res.dq, ref, atol=1e-5)
+    assert min(rows[0].violation(res.dq), rows[1].violation(res.dq)) <= 1e-6
+
+
+def test_trust_region_is_the_lm_solution(rng):
+    r, J = problem(rng, scale=3.0)
+    qp = StepQP(NV, settings=QPSettings(max_rows=8))
+    res = qp.solve(r, J)
+    norm = np.linalg.norm(res.dq[6:])
+    assert res.flags == FLAG_TRUST_REGION and 0.4 * 0.98 <= norm <= 0.4 + 1e-9
+    assert np.linalg.norm(res.dq[:6]) > 0  # the root is outside the trust region
+    ref = lm_reference(r, J, qp.trust_mask, 0.4)
+    np.testing.assert_allclose(res.dq, ref, atol=0.02 * 0.4)
+    assert res.solves <= 8
+
+
+def test_solver_reuse_gives_cold_answers(rng):
+    qp = StepQP(NV, settings=QPSettings(max_rows=16))
+    lb, ub = -0.2 * np.ones(NV), 0.2 * np.ones(NV)
+    for _ in range(5):
+        r, J = problem(rng, scale=0.5)
+        rows = [ConstraintRows(rng.normal(size=(3, NV)), np.full(3, -0.05), np.full(3, np.inf), "f")]
+        warm = qp.solve(r, J, lb, ub, rows)
+        cold = StepQP(NV, settings=QPSettings(max_rows=16)).solve(r, J, lb, ub, rows)
+        np.testing.assert_allclose(warm.dq, cold.dq, atol=1e-5)
+    assert len(qp._solvers) == 1  # one ProxSuite object for the fixed shape
+
+
+def test_infeasible_rows_fall_back_to_slack(rng):
+    r, J = problem(rng, scale=0.1)
+    e0 = np.zeros((1, NV))
+    e0[0, 10] = 1.0
+    rows = [ConstraintRows(np.vstack([e0, e0]), np.array([0.3, -np.inf]), np.array([np.inf, 0.1]), "clash")]
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    assert res.flags & FLAG_FALLBACK and res.flags & FLAG_RELAXED
+    assert np.all(np.isfinite(res.dq)) and 0.1 - 1e-3 <= res.dq[10] <= 0.3 + 1e-3
+    assert res.slack.shape == (2,) and np.abs(res.slack).max() > 0.05
+
+
+def test_unrelaxable_infeasible_gives_zero_step(rng):
+    r, J = problem(rng, scale=0.1)
+    e0 = np.zeros((2, NV))
+    e0[:, 10] = 1.0
+    rows = [ConstraintRows(e0, np.array([0.3, -np.inf]), np.array([np.inf, 0.1]), "hard", relaxable=False)]
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    assert res.flags == FLAG_FALLBACK and not res.dq.any()
+
+
+def test_too_many_rows_are_dropped_not_fatal(rng, caplog):
+    r, J = problem(rng, scale=0.1)
+    rows = [ConstraintRows(np.zeros((50, NV)), np.full(50, -1.0), np.full(50, np.inf), "many")]
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    assert res.flags == 0 and "dropped" in caplog.text
+
+
+def test_settings_validation():
+    with pytest.raises(ConfigError, match="damping"):
+        QPSettings(damping=-1.0)

@@ -1,0 +1,319 @@
+"""The per-frame damped Gauss-Newton step as a ProxSuite dense QP (stacking only, no kinematics).
+
+    min_dq  1/2 ||r + J dq||^2 + mu/2 ||dq||^2
+    s.t.    lb <= dq <= ub                       (box: joint limits)
+            lower <= C dq <= upper               (floor / collision rows)
+            ||dq_T||_2 <= eta                    (trust region on the joint DoFs T)
+
+i.e. H = J^T J + mu I, g = J^T r.  ProxSuite has no second-order cone, so the trust region is a
+Levenberg-Marquardt loop: solve with extra damping lambda on the DoFs T,
+H(lambda) = H + lambda I_T, and search lambda >= 0 (secant steps on 1/||dq_T(lambda)||, which is
+nearly linear in lambda, safeguarded by bisection) until (1 - tol) eta <= ||dq_T|| <= eta.  At the
+solution lambda is the cone's multiplier, so this is the KKT point of the cone problem under the same
+box and rows.
+
+One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
+(``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
+constraints ran to the iteration limit on this machine).  The number of inequality rows is fixed
+(``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
+
+Fallbacks (a QP failure never kills a clip), reported as bit flags:
+  1. retry with a free slack s per relaxable row, ``lower <= C dq + s <= upper`` with cost
+     ``slack_cost/2 ||s||^2`` (flags 1 | 4);
+  2. then the same with a trust region ``fallback_trust_scale * eta`` (flags 1 | 4 | 2);
+  3. then dq = 0 (flag 1).
+Flag 2 alone means the trust region was active.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from proxsuite import proxqp
+
+from umr_pin.errors import ConfigError, InputError
+from umr_pin.retarget.constraints import ConstraintRows
+
+log = logging.getLogger(__name__)
+
+FLAG_FALLBACK = 1
+FLAG_TRUST_REGION = 2
+FLAG_RELAXED = 4
+
+#: Reference damping mu.
+DAMPING = 0.01
+#: Reference L2 trust radius on the joint DoFs (radians).
+TRUST_RADIUS = 0.4
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    """Settings of :class:`StepQP`.
+
+    Attributes:
+        damping: mu, added to every diagonal entry of J^T J.
+        trust_radius: eta, bound on ||dq_T||_2 (``inf`` disables the loop).
+        trust_tol: relative tolerance of the trust-region boundary.
+        trust_steps: maximum number of extra solves of the lambda search.
+        max_rows: fixed number of inequality rows of the QP (rows beyond it are dropped with a warning).
+        slack_cost: quadratic cost of the slack of relaxed rows.
+        fallback_trust_scale: trust radius factor of the last fallback.
+        eps_abs: ProxSuite absolute tolerance.
+        max_iter: ProxSuite iteration limit.
+        feasibility_tol: largest constraint violation accepted from a "solved" QP.
+    """
+
+    damping: float = DAMPING
+    trust_radius: float = TRUST_RADIUS
+    trust_tol: float = 0.02
+    trust_steps: int = 10
+    max_rows: int = 256
+    slack_cost: float = 1000.0
+    fallback_trust_scale: float = 0.25
+    eps_abs: float = 1e-7
+    max_iter: int = 1000
+    feasibility_tol: float = 1e-5
+
+    def __post_init__(self) -> None:
+        for name in ("damping", "trust_tol", "slack_cost", "fallback_trust_scale", "eps_abs", "feasibility_tol"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError(f"QPSettings.{name} must be a positive finite number, got {v}")
+        if not self.trust_radius > 0:
+            raise ConfigError(f"QPSettings.trust_radius must be > 0 (inf disables it), got {self.trust_radius}")
+        if self.max_rows < 0 or self.trust_steps < 1 or self.max_iter < 1:
+            raise ConfigError("QPSettings: max_rows >= 0, trust_steps >= 1 and max_iter >= 1 are required")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Outcome of one :meth:`StepQP.solve`.
+
+    Attributes:
+        dq: (nv,) the step (zeros when every fallback failed).
+        flags: bit flags (1 QP fallback used, 2 trust region hit, 4 constraint relaxed).
+        lam: the trust-region damping lambda used (0 when inactive).
+        solves: number of QP solves spent.
+        status: ProxSuite status name of the accepted solve, or "zero-step".
+        slack: (k,) slack of the relaxed rows (empty when not relaxed).
+    """
+
+    dq: np.ndarray
+    flags: int
+    lam: float
+    solves: int
+    status: str
+    slack: np.ndarray
+
+
+class _Solver:
+    """One reusable ProxSuite object for a fixed (n, n_in)."""
+
+    def __init__(self, n: int, n_in: int, settings: QPSettings) -> None:
+        self.qp = proxqp.dense.QP(n, 0, n_in, True)
+        s = self.qp.settings
+        s.eps_abs = settings.eps_abs
+        s.eps_rel = 0.0
+        s.max_iter = settings.max_iter
+        s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        s.verbose = False
+        self.initialised = False
+
+    def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
+        if not self.initialised:
+            self.qp.init(H, g, None, None, C, lo, up, lb, ub)
+            self.initialised = True
+        else:
+            self.qp.update(H, g, None, None, C, lo, up, lb, ub)
+        self.qp.solve()
+        status = self.qp.results.info.status
+        x = np.array(self.qp.results.x, dtype=float)
+        ok = status == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
+        if not ok:
+            self.initialised = False  # a failed run can poison the warm start: re-init next time
+        return x, status.name, ok
+
+
+class StepQP:
+    """The damped Gauss-Newton step with box, rows and trust region; reuse one per robot and pass.
+
+    Args:
+        nv: tangent dimension.
+        trust_dofs: (nv,) bool mask (or index array) of the DoFs under the trust region
+            (default: every DoF but the first six, i.e. the free-flyer root).
+        settings: :class:`QPSettings`.
+    """
+
+    def __init__(self, nv: int, trust_dofs: np.ndarray | None = None, settings: QPSettings = QPSettings()) -> None:
+        self.nv = int(nv)
+        self.settings = settings
+        mask = np.zeros(self.nv, dtype=bool)
+        if trust_dofs is None:
+            mask[6:] = True
+        else:
+            t = np.asarray(trust_dofs)
+            if t.dtype == bool:
+                if t.shape != (self.nv,):
+                    raise InputError(f"StepQP: trust_dofs mask must be ({self.nv},), got {t.shape}")
+                mask = t.copy()
+            else:
+                mask[t.astype(np.int64)] = True
+        self.trust_mask = mask
+        self._solvers: dict[tuple[int, int], _Solver] = {}
+
+    # --- assembly -----------------------------------------------------------------------------
+    def _solver(self, n: int, n_in: int) -> _Solver:
+        key = (n, n_in)
+        if key not in self._solvers:
+            self._solvers[key] = _Solver(n, n_in, self.settings)
+        return self._solvers[key]
+
+    def _stack_rows(self, rows: Sequence[ConstraintRows]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """(C, lower, upper, relaxable mask) padded to ``max_rows``; and the number of real rows."""
+        m = self.settings.max_rows
+        C = np.zeros((m, self.nv))
+        lo = np.full(m, -np.inf)
+        up = np.full(m, np.inf)
+        relax = np.zeros(m, dtype=bool)
+        k = 0
+        for block in rows:
+            if block.A.shape[1:] != (self.nv,):
+                raise InputError(f"StepQP: constraint rows {block.name!r} must have {self.nv} columns, "
+                                 f"got {block.A.shape}")
+            take = min(len(block), m - k)
+            if take < len(block):
+                log.warning("StepQP: %d rows of %r dropped (max_rows=%d)", len(block) - take, block.name, m)
+            C[k:k + take] = block.A[:take]
+            lo[k:k + take] = block.lower[:take]
+            up[k:k + take] = block.upper[:take]
+            relax[k:k + take] = block.relaxable
+            k += take
+        return C, lo, up, relax, k
+
+    # --- solving -----------------------------------------------------------------------------
+    def solve(self, r: np.ndarray, J: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None,
+              rows: Sequence[ConstraintRows] = ()) -> StepResult:
+        """Solve for dq given residual rows ``r`` (m,), ``J`` (m, nv), bounds (nv,) and constraint rows."""
+        nv = self.nv
+        r = np.asarray(r, dtype=float).reshape(-1)
+        J = np.asarray(J, dtype=float).reshape(len(r), nv)
+        lb = np.full(nv, -np.inf) if lb is None else np.asarray(lb, dtype=float)
+        ub = np.full(nv, np.inf) if ub is None else np.asarray(ub, dtype=float)
+        if lb.shape != (nv,) or ub.shape != (nv,):
+            raise InputError(f"StepQP: lb and ub must be ({nv},), got {lb.shape} and {ub.shape}")
+        H = J.T @ J
+        H[np.diag_indices(nv)] += self.settings.damping
+        g = J.T @ r
+        C, lo, up, relax, k = self._stack_rows(rows)
+        eta = self.settings.trust_radius
+
+        res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
+        if res is not None:
+            return res
+        if not relax[:k].any():
+            log.warning("StepQP: QP failed and no row is relaxable; keeping dq = 0")
+            return StepResult(np.zeros(nv), FLAG_FALLBACK, 0.0, 0, "zero-step", np.zeros(0))
+        log.info("StepQP: QP failed; retrying with slack on %d relaxable rows", int(relax[:k].sum()))
+        res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=relax)
+        if res is not None:
+            return _with_flags(res, FLAG_FALLBACK | FLAG_RELAXED)
+        res = self._trust_solve(H, g, C, lo, up, lb, ub, eta * self.settings.fallback_trust_scale, slack=relax)
+        if res is not None:
+            return _with_flags(res, FLAG_FALLBACK | FLAG_RELAXED | FLAG_TRUST_REGION)
+        log.warning("StepQP: every fallback failed; keeping dq = 0")
+        return StepResult(np.zeros(nv), FLAG_FALLBACK, 0.0, 0, "zero-step", np.zeros(0))
+
+    def _one(self, H, g, C, lo, up, lb, ub, lam, slack) -> tuple[np.ndarray, np.ndarray, str, bool]:
+        """One QP solve with trust damping ``lam``; returns (dq, slack values, status, ok)."""
+        nv = self.nv
+        Hl = H.copy()
+        Hl[np.diag_indices(nv)] += lam * self.trust_mask
+        if slack is None:
+            x, status, ok = self._solver(nv, len(lo)).solve(Hl, g, C, lo, up, lb, ub)
+            if ok:
+                ok = _violation(C, lo, up, x) <= self.settings.feasibility_tol and \
+                    _box_violation(lb, ub, x) <= self.settings.feasibility_tol
+            return x, np.zeros(0), status, ok
+        m = len(lo)
+        n = nv + m
+        Hs = np.zeros((n, n))
+        Hs[:nv, :nv] = Hl
+        Hs[np.arange(nv, n), np.arange(nv, n)] = self.settings.slack_cost
+        gs = np.concatenate([g, np.zeros(m)])
+        # only relaxable rows are coupled to their slack; the other slacks are free, decoupled
+        # variables that stay 0 (fixing them with a [0, 0] box made ProxSuite crawl)
+        Cs = np.hstack([C, np.diag(slack.astype(float))])
+        lbs = np.concatenate([lb, np.full(m, -np.inf)])
+        ubs = np.concatenate([ub, np.full(m, np.inf)])
+        x, status, ok = self._solver(n, m).solve(Hs, gs, Cs, lo, up, lbs, ubs)
+        if ok:
+            ok = _violation(Cs, lo, up, x) <= self.settings.feasibility_tol and \
+                _box_violation(lbs, ubs, x) <= self.settings.feasibility_tol
+        return x[:nv], x[nv:][slack], status, ok
+
+    def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack) -> StepResult | None:
+        """The LM search on lambda; ``None`` when a solve fails."""
+        tol = self.settings.trust_tol
+        dq, s, status, ok = self._one(H, g, C, lo, up, lb, ub, 0.0, slack)
+        solves = 1
+        if not ok:
+            return None
+        norm = float(np.linalg.norm(dq[self.trust_mask]))
+        if not np.isfinite(eta) or norm <= eta:
+            return StepResult(dq, 0, 0.0, solves, status, s)
+        # bracket lam_lo (step too long) < lambda* < lam_hi (short enough); secant steps on
+        # phi(lam) = 1/||dq_T(lam)|| - 1/eta (nearly linear in lam), bisection in log lam otherwise
+        lam_lo, lam_hi, best = 0.0, np.inf, None
+        pts = [(0.0, 1.0 / norm - 1.0 / eta)]
+        lam = max(float(np.linalg.norm(g[self.trust_mask])) / eta, 1e-8)  # short for an unconstrained QP
+        for _ in range(self.settings.trust_steps):
+            dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack)
+            solves += 1
+            if not ok:
+                return None
+            n_l = float(np.linalg.norm(dq_l[self.trust_mask]))
+            if n_l <= eta:
+                lam_hi, best = lam, (dq_l, s_l, status_l)
+                if n_l >= (1.0 - tol) * eta:
+                    break
+            else:
+                lam_lo = lam
+            pts.append((lam, 1.0 / max(n_l, 1e-300) - 1.0 / eta))
+            (l1, p1), (l2, p2) = pts[-2], pts[-1]
+            lam = l2 - p2 * (l2 - l1) / (p2 - p1) if p2 != p1 else np.nan
+            if not (lam_lo < lam < lam_hi):
+                if not np.isfinite(lam_hi):
+                    lam = 10.0 * lam_lo
+                else:
+                    lam = np.sqrt(lam_lo * lam_hi) if lam_lo > 0 else 0.1 * lam_hi
+        if best is None:  # never short enough: grow lambda until it is
+            for _ in range(20):
+                lam = max(lam, 1e-8) * 10.0
+                dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack)
+                solves += 1
+                if not ok:
+                    return None
+                if np.linalg.norm(dq_l[self.trust_mask]) <= eta:
+                    lam_hi, best = lam, (dq_l, s_l, status_l)
+                    break
+            if best is None:
+                return None
+        return StepResult(best[0], FLAG_TRUST_REGION, float(lam_hi), solves, best[2], best[1])
+
+
+def _with_flags(res: StepResult, flags: int) -> StepResult:
+    return StepResult(res.dq, res.flags | flags, res.lam, res.solves, res.status, res.slack)
+
+
+def _violation(C: np.ndarray, lo: np.ndarray, up: np.ndarray, x: np.ndarray) -> float:
+    if len(lo) == 0:
+        return 0.0
+    Cx = C @ x
+    return float(max(0.0, np.max(lo - Cx), np.max(Cx - up)))
+
+
+def _box_violation(lb: np.ndarray, ub: np.ndarray, x: np.ndarray) -> float:
+    return float(max(0.0, np.max(lb - x), np.max(x - ub)))
