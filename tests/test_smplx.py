@@ -114,11 +114,11 @@ def _write_motion(path, motion):
 
 
 def test_chunked_posing_equals_all_at_once(tmp_path, model_dir):
-    path = _write_motion(tmp_path / "clip.npz", make_motion(n_frames=40))  # > POSE_BATCH frames
+    path = _write_motion(tmp_path / "clip.npz", make_motion(n_frames=140))  # > BLEND_BATCH and SKIN_BATCH
     sm = sx.smplx_surface_motion(path, model_dir)
     whole = sm.vertices(np.arange(sm.n_frames))
     chunks = np.concatenate([v for _, v in sm.chunks(chunk_size=7)])
-    np.testing.assert_array_equal(whole.shape, (40, sm.n_vertices, 3))
+    np.testing.assert_array_equal(whole.shape, (140, sm.n_vertices, 3))
     np.testing.assert_allclose(chunks, whole, atol=1e-12)
     ids = np.array([33, 2, 17])
     np.testing.assert_allclose(sm.vertices(ids), whole[ids], atol=1e-12)

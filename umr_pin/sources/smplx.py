@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.sparse
 from scipy.spatial.transform import Rotation
 
 from umr_pin.conventions import UP, yup_to_zup
@@ -82,8 +83,12 @@ SHAPE_SPACE_DIM = 300
 LEGACY_SHAPE_DIM = 10
 #: Frame rate assumed when the motion file has none.
 DEFAULT_FPS = 30.0
-#: Frames posed together inside :meth:`SmplxModel.forward` (bounds the (T, V, 12) LBS buffer).
-POSE_BATCH = 32
+#: Frames whose pose blend shapes are formed in one product (see :meth:`SmplxModel.pose`).
+BLEND_BATCH = 128
+#: Frames skinned together (bounds the (V, T, 12) buffer: 32 MB at 32 frames of SMPL-X).
+SKIN_BATCH = 32
+#: Skinning weights with at most this share of non-zeros are blended as a sparse matrix.
+SPARSE_SKINNING_DENSITY = 0.3
 #: A motion's up axis is detected when the mean body up vector is within ~45 deg of +y or +z.
 UP_DETECT_COS = 0.7
 #: Below this horizontal length of the body's forward axis, facing is taken from its left axis.
@@ -199,6 +204,9 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
     def find_class(self, module: str, name: str):
         obj = _allowed_global(module, name)
+        if obj is None and module.split(".")[0] == "chumpy":
+            raise InputError(f"{self._source}: holds chumpy object '{module}.{name}', which is not read without "
+                             "chumpy; use the .npz model file (or a chumpy-free .pkl) from " + SMPLX_URL)
         if obj is None:
             raise InputError(f"{self._source}: refusing to unpickle '{module}.{name}'; a model pickle may hold "
                              "only numpy arrays, scipy sparse matrices and plain containers")
@@ -256,9 +264,19 @@ def read_npz(path: str | Path, keys: list[str] | None = None) -> dict[str, Any]:
         raise InputError(f"{path}: not a readable .npz file ({exc})") from exc
 
 
+def _rebuild_sparse(a: Any) -> Any:
+    """A fresh CSR copy of an unpickled scipy sparse matrix (old pickles can miss newer attributes)."""
+    d = getattr(a, "__dict__", {})
+    if {"data", "indices", "indptr", "_shape"} <= set(d):
+        cls = scipy.sparse.csc_matrix if getattr(a, "format", "csc") == "csc" else scipy.sparse.csr_matrix
+        return cls((np.asarray(d["data"]), np.asarray(d["indices"]), np.asarray(d["indptr"])),
+                   shape=tuple(d["_shape"])).tocsr()
+    return a.tocsr()
+
+
 def _as_dense(a: Any) -> np.ndarray:
     if hasattr(a, "toarray"):
-        return np.asarray(a.toarray())
+        return np.asarray(_rebuild_sparse(a).toarray())
     return np.asarray(a)
 
 
@@ -327,7 +345,12 @@ class SmplxModel:
     hands_components: np.ndarray | None = None
     path: Path | None = None
     gender: str = "unknown"
-    _rest_cache: dict = field(default_factory=dict, repr=False)
+    _skinning: Any = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # skinning weights as CSR when sparse enough (the official files: a few bones per vertex)
+        dense = np.count_nonzero(self.weights) > SPARSE_SKINNING_DENSITY * self.weights.size
+        object.__setattr__(self, "_skinning", self.weights if dense else scipy.sparse.csr_matrix(self.weights))
 
     # ---------------------------------------------------------------- loading
     @classmethod
@@ -379,7 +402,7 @@ class SmplxModel:
             raise bad("weights", f"({n_v}, {N_JOINTS})", weights)
         jreg = data["J_regressor"]
         if hasattr(jreg, "tocsr"):
-            jreg = jreg.tocsr().astype(float)
+            jreg = _rebuild_sparse(jreg).astype(float)
         else:
             jreg = np.asarray(jreg, dtype=float)
         if jreg.shape != (N_JOINTS, n_v):
@@ -507,7 +530,11 @@ class SmplxModel:
 
     def pose(self, full_pose: np.ndarray, v_shaped: np.ndarray, rest_joints: np.ndarray,
              transl: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """LBS of shaped vertices (module docstring), in batches of :data:`POSE_BATCH` frames.
+        """LBS of shaped vertices (module docstring).
+
+        Pose blend shapes are formed :data:`BLEND_BATCH` frames at a time (the product streams the
+        122 MB ``posedirs`` once per batch), skinning :data:`SKIN_BATCH` frames at a time (bounds its
+        (V, T, 12) buffer).
 
         Args:
             full_pose: (T, 55, 3) axis-angle per joint, radians.
@@ -519,33 +546,37 @@ class SmplxModel:
         """
         full_pose = np.asarray(full_pose, dtype=float)
         n = full_pose.shape[0]
+        rot = Rotation.from_rotvec(full_pose.reshape(-1, 3)).as_matrix().reshape(n, N_JOINTS, 3, 3)
+        rest = np.broadcast_to(rest_joints, (n, N_JOINTS, 3))
+        G = self.bone_transforms(rot, rest)
         verts = np.empty((n, self.n_vertices, 3))
-        joints = np.empty((n, N_JOINTS, 3))
-        per_frame = np.ndim(v_shaped) == 3
-        for s in range(0, n, POSE_BATCH):
-            sl = slice(s, min(n, s + POSE_BATCH))
-            vs = v_shaped[sl] if per_frame else v_shaped
-            js = rest_joints[sl] if per_frame else rest_joints
-            verts[sl], joints[sl] = self._lbs(full_pose[sl], vs, js)
+        for b in range(0, n, BLEND_BATCH):
+            blk = slice(b, min(n, b + BLEND_BATCH))
+            feature = (rot[blk, 1:] - np.eye(3)).reshape(blk.stop - b, -1)  # (T, 486)
+            verts[blk] = (feature @ self.posedirs).reshape(-1, self.n_vertices, 3)
+            verts[blk] += v_shaped[blk] if np.ndim(v_shaped) == 3 else v_shaped
+            for s in range(b, blk.stop, SKIN_BATCH):
+                sl = slice(s, min(blk.stop, s + SKIN_BATCH))
+                verts[sl] = self._skin(G[sl], rest[sl], verts[sl])
+        joints = G[..., :3, 3].copy()
         if transl is not None:
             t = np.asarray(transl, dtype=float)[:, None, :]
             verts += t
             joints += t
         return verts, joints
 
-    def _lbs(self, full_pose: np.ndarray, v_shaped: np.ndarray,
-             rest_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = full_pose.shape[0]
-        rot = Rotation.from_rotvec(full_pose.reshape(-1, 3)).as_matrix().reshape(n, N_JOINTS, 3, 3)
-        feature = (rot[:, 1:] - np.eye(3)).reshape(n, -1)  # (T, 486)
-        v_posed = v_shaped + (feature @ self.posedirs).reshape(n, self.n_vertices, 3)
-        G = self.bone_transforms(rot, rest_joints)
+    def _skin(self, G: np.ndarray, rest_joints: np.ndarray, v_posed: np.ndarray) -> np.ndarray:
+        """``sum_j w_vj A_j [v; 1]`` for bone frames G (T, 55, 4, 4), rest joints (T, 55, 3), v_posed (T, V, 3)."""
+        n = len(G)
         R = G[..., :3, :3]
-        t = G[..., :3, 3] - np.einsum("tjab,tjb->tja", R, np.broadcast_to(rest_joints, (n, N_JOINTS, 3)))
+        t = G[..., :3, 3] - np.einsum("tjab,tjb->tja", R, rest_joints)
         A = np.concatenate([R.reshape(n, N_JOINTS, 9), t], axis=-1)  # (T, 55, 12)
-        blended = self.weights @ A  # (T, V, 12)
-        verts = np.einsum("tvab,tvb->tva", blended[..., :9].reshape(n, -1, 3, 3), v_posed) + blended[..., 9:]
-        return verts, G[..., :3, 3].copy()
+        # one (V, 55) x (55, T*12) product; a broadcast (V,55)@(T,55,12) matmul is ~10x slower here
+        blended = np.asarray(self._skinning @ A.transpose(1, 0, 2).reshape(N_JOINTS, -1))
+        blended = blended.reshape(self.n_vertices, n, 12)  # (V, T, 12)
+        verts = np.einsum("vtab,vtb->vta", blended[..., :9].reshape(self.n_vertices, n, 3, 3),
+                          v_posed.transpose(1, 0, 2)) + blended[..., 9:]
+        return verts.transpose(1, 0, 2)
 
     def forward(self, global_orient: np.ndarray, body_pose: np.ndarray, hand_pose: np.ndarray | None = None,
                 jaw_pose: np.ndarray | None = None, eye_pose: np.ndarray | None = None,
