@@ -1,0 +1,94 @@
+"""Fidelity against the source through a point correspondence: position and normal errors per segment.
+
+A correspondence pairs N robot points (fixed in joint frames) with N source surface points (a
+triangle and barycentric weights on the source mesh).  At robot frame t showing source frame s(t),
+
+    p_i(t) = R_{j_i}(q_t) l_i + o_{j_i}(q_t)                    robot point (world)
+    y_i(t) = scale * sum_k b_ik v_{f_i,k}(s(t))                 scaled source point
+    e_i(t) = |p_i(t) - y_i(t)| / H                              H = robot height (T-pose)
+    a_i(t) = angle(R_{j_i} n_i, n^src_i(t))                     degrees; n^src from area-weighted
+                                                                vertex normals (correspondence.binding)
+
+The source is scaled about the world origin (the floor stays at z = 0).  Reported overall and per
+segment label: mean and p95 of ``e`` (unitless, fraction of the robot height) and mean of ``a``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.correspondence.binding import interpolate, vertex_normals
+from umr_pin.errors import InputError
+from umr_pin.sources.segments import SEGMENTS
+
+
+@dataclass(frozen=True)
+class PointCorrespondence:
+    """Robot points bound to source surface points.
+
+    Attributes:
+        robot_joint: (N,) int Pinocchio joint id of each robot point.
+        robot_local: (N, 3) metres, in that joint's frame.
+        robot_normal: (N, 3) unit normals in the joint frames, or ``None``.
+        source_face: (N,) int triangle of the source mesh.
+        source_barycentric: (N, 3) weights on that triangle.
+        segment: (N,) int labels into :data:`umr_pin.sources.segments.SEGMENTS` (``-1``: none).
+        scale: human-to-robot scale applied to the source points.
+    """
+
+    robot_joint: np.ndarray
+    robot_local: np.ndarray
+    robot_normal: np.ndarray | None
+    source_face: np.ndarray
+    source_barycentric: np.ndarray
+    segment: np.ndarray
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        n = len(np.asarray(self.robot_joint))
+        for name in ("robot_local", "source_face", "source_barycentric", "segment"):
+            if len(np.asarray(getattr(self, name))) != n:
+                raise InputError(f"PointCorrespondence: '{name}' has {len(np.asarray(getattr(self, name)))} rows; "
+                                 f"expected {n} like robot_joint")
+
+
+def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointCorrespondence) -> dict:
+    """Position and normal errors of the correspondence over configurations ``qs`` (T, nq).
+
+    ``source_ids`` (T,) gives the source frame of each robot frame.
+    """
+    model, data = robot.model, robot.model.createData()
+    H = float(robot.height)
+    faces = np.asarray(source.faces)
+    joint = np.asarray(corr.robot_joint, dtype=np.int64)
+    errs, angs = [], []
+    for ids, verts in source.chunks(np.asarray(source_ids)):
+        y = corr.scale * interpolate(verts, faces, corr.source_face, corr.source_barycentric)  # (c, N, 3)
+        for k in range(len(ids)):
+            t = len(errs)
+            pin.forwardKinematics(model, data, np.asarray(qs[t], dtype=float))
+            R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])[joint]
+            o = np.stack([data.oMi[j].translation for j in range(model.njoints)])[joint]
+            p = np.einsum("nij,nj->ni", R, corr.robot_local) + o
+            errs.append(np.linalg.norm(p - y[k], axis=1) / H)
+            if corr.robot_normal is not None:
+                n_src = interpolate(vertex_normals(verts[k], faces), faces, corr.source_face, corr.source_barycentric)
+                n_src /= np.maximum(np.linalg.norm(n_src, axis=1, keepdims=True), 1e-12)
+                n_rob = np.einsum("nij,nj->ni", R, corr.robot_normal)
+                cos = np.clip(np.einsum("ni,ni->n", n_rob, n_src), -1.0, 1.0)
+                angs.append(np.degrees(np.arccos(cos)))
+    e = np.stack(errs)
+    a = np.stack(angs) if angs else None
+    out = {"position_error_mean": float(e.mean()), "position_error_p95": float(np.percentile(e, 95)),
+           "normal_angle_mean_deg": float(a.mean()) if a is not None else None,
+           "unit": "fraction of robot height", "segments": {}, "series": e.mean(axis=1)}
+    seg = np.asarray(corr.segment)
+    for label in np.unique(seg):
+        sel = seg == label
+        name = SEGMENTS[int(label)] if 0 <= label < len(SEGMENTS) else "unlabelled"
+        out["segments"][name] = {"position_error_mean": float(e[:, sel].mean()),
+                                 "normal_angle_mean_deg": float(a[:, sel].mean()) if a is not None else None}
+    return out

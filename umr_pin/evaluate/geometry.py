@@ -1,0 +1,95 @@
+"""The robot's geometry reduced to what the metrics need: convex-hull vertices per geometry object.
+
+For any direction ``d`` the extreme point of a point set along ``d`` is a vertex of its convex hull,
+so the lowest point of a mesh at any pose,
+
+    min_v z(M_j(q) v) = min_{v in hull vertices} z(M_j(q) v),
+
+is *exact* on the hull vertices (``M_j`` is the placement of the geometry's parent joint).  The G1's
+visual meshes hold ~870k vertices; their hulls a few thousand, so floor and foot metrics are exact
+and cheap.  The hulls come from ``scipy.spatial.ConvexHull`` (qhull) on the mesh vertices already
+expressed in the parent joint's frame (:func:`umr_pin.robot.meshes.geometry_mesh`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull, QhullError
+
+from umr_pin.robot.meshes import geometry_mesh
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class HullPoints:
+    """Hull vertices of every geometry object, in the frames of their parent joints.
+
+    Attributes:
+        local: (P, 3) metres, each point in its parent joint's frame.
+        joint: (P,) int Pinocchio joint id each point is fixed to.
+        link: (P,) int index into ``link_names`` of the link (BODY frame) owning the geometry.
+        link_names: names of the links that own geometry.
+    """
+
+    local: np.ndarray
+    joint: np.ndarray
+    link: np.ndarray
+    link_names: tuple[str, ...]
+
+    def world(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """(P, 3) world positions of the points at configuration ``q`` (nq,)."""
+        pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
+        R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])
+        t = np.stack([data.oMi[j].translation for j in range(model.njoints)])
+        return np.einsum("pij,pj->pi", R[self.joint], self.local) + t[self.joint]
+
+    def world_trajectory(self, model: pin.Model, qs: np.ndarray) -> np.ndarray:
+        """(T, P, 3) world positions for configurations ``qs`` (T, nq)."""
+        data = model.createData()
+        return np.stack([self.world(model, data, q) for q in np.asarray(qs, dtype=float)])
+
+
+def _hull_vertices(v: np.ndarray) -> np.ndarray:
+    if len(v) < 5:
+        return v
+    try:
+        return v[ConvexHull(v).vertices]
+    except QhullError:  # flat or degenerate geometry: keep every vertex (still exact)
+        return v
+
+
+def hull_points(robot) -> HullPoints:
+    """Hull vertices of the robot's visual geometry (else its collision geometry; else joint origins).
+
+    Args:
+        robot: a :class:`umr_pin.robot.model.RobotModel`.
+    """
+    model = robot.model
+    local, joint, link = [], [], []
+    names: list[str] = []
+    for gm in (robot.visual_model, robot.collision_model):
+        for g in gm.geometryObjects:
+            mesh = geometry_mesh(g)
+            if mesh is None:
+                continue
+            v = _hull_vertices(np.unique(np.asarray(mesh.vertices, dtype=float), axis=0))
+            frame = model.frames[g.parentFrame] if g.parentFrame < len(model.frames) else None
+            name = frame.name if frame is not None else model.names[g.parentJoint]
+            if name not in names:
+                names.append(name)
+            local.append(v)
+            joint.append(np.full(len(v), g.parentJoint, dtype=np.int64))
+            link.append(np.full(len(v), names.index(name), dtype=np.int64))
+        if local:
+            break
+    if not local:
+        log.warning("%s has no geometry; joint origins stand in for it", robot.id)
+        ids = np.arange(1, model.njoints)
+        return HullPoints(np.zeros((len(ids), 3)), ids, np.arange(len(ids)),
+                          tuple(model.names[int(j)] for j in ids))
+    return HullPoints(np.concatenate(local), np.concatenate(joint), np.concatenate(link), tuple(names))

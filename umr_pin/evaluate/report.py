@@ -1,0 +1,291 @@
+"""``evaluate``: every metric of one clip on the robot's own geometry, its JSON, and batch summaries.
+
+A report holds JSON-safe numbers (``metrics``) and per-frame series (``series``, for plots):
+
+================= =================================================================== ============
+metrics key       content                                                             module
+================= =================================================================== ============
+floor             lowest-vertex floor penetration (exact on the visual meshes)        :mod:`.floor`
+self_penetration  hull-based signed distances between non-adjacent links              :mod:`.self_collision`
+joint_limits      count and worst violation (rad/m) against the robot's limits, i.e.     :mod:`.limits`
+                  the description's intersected with the registry's overrides;
+                  ``joint_limits_description``: against the description file alone
+smoothness        joint velocity / acceleration / jerk p95 and max                    :mod:`.smoothness`
+foot_sliding      horizontal speed of the feet's lowest points in contact (m/s)       :mod:`.feet`
+contacts          source ground-contact recall / precision (with a source)            :mod:`.source_contacts`
+root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
+fidelity          bound-point position / normal errors (with a correspondence)        :mod:`.fidelity`
+================= =================================================================== ============
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from umr_pin.errors import InputError
+from umr_pin.evaluate.feet import FootTrack, find_feet, foot_sliding, track_foot
+from umr_pin.evaluate.floor import floor_penetration, lowest_heights
+from umr_pin.evaluate.geometry import hull_points
+from umr_pin.evaluate.limits import limit_violations
+from umr_pin.evaluate.self_collision import build_self_checker, self_penetration
+from umr_pin.evaluate.smoothness import joint_smoothness, speed_series
+from umr_pin.io.atomic import write_text
+
+log = logging.getLogger(__name__)
+
+REPORT_FORMAT = "umr-pin/evaluation"
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Thresholds of the metrics.
+
+    Attributes:
+        z_floor: floor height, metres.
+        penetration_tol: floor / self penetration deeper than this counts (m).
+        limit_tol: joint-limit violations larger than this count (rad or m).
+        contact_height: a foot is in contact when its lowest point is below this height (m).
+        contact_vz: ... and its vertical speed below this (m/s).
+        self_collision: compute self-penetration (coal, ~1-3 ms per frame).
+        scale: human-to-robot scale for the root path; ``None`` = robot height / source template height.
+    """
+
+    z_floor: float = 0.0
+    penetration_tol: float = 1e-3
+    limit_tol: float = 1e-6
+    contact_height: float = 0.05
+    contact_vz: float = 0.3
+    self_collision: bool = True
+    scale: float | None = None
+
+
+@dataclass
+class ClipReport:
+    """Metrics of one clip (JSON-safe) and their per-frame series ``(T,)`` arrays."""
+
+    metrics: dict
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps(_json_safe(self.metrics), indent=2, sort_keys=False)
+
+    def write(self, path: str | Path) -> Path:
+        """Write the metrics as JSON to ``path`` atomically; returns the path."""
+        write_text(path, self.to_json() + "\n")
+        return Path(path)
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _json_safe(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def _pop_series(d: dict, prefix: str, series: dict) -> dict:
+    if "series" in d:
+        series[prefix] = np.asarray(d.pop("series"))
+    return d
+
+
+def description_limits(robot) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) (n,) joint limits of the description file itself, without the registry's overrides."""
+    lo = np.array(robot.model.lowerPositionLimit[7:], dtype=float)
+    hi = np.array(robot.model.upperPositionLimit[7:], dtype=float)
+    lo[lo < -1e10], hi[hi > 1e10] = -np.inf, np.inf
+    return lo, hi
+
+
+class RobotEvaluator:
+    """Evaluates trajectories of one robot; the hull points, feet and collision pairs are built once.
+
+    Args:
+        robot: a :class:`umr_pin.robot.model.RobotModel`.
+        settings: thresholds.
+    """
+
+    def __init__(self, robot, settings: EvalSettings = EvalSettings()):
+        self.robot = robot
+        self.settings = settings
+        self.hulls = hull_points(robot)
+        self.feet = find_feet(robot, self.hulls)
+        self._checker = None
+
+    @property
+    def checker(self):
+        if self._checker is None:
+            self._checker = build_self_checker(self.robot)
+        return self._checker
+
+    def configurations(self, traj) -> np.ndarray:
+        """(T, nq) configurations of ``traj`` with joints mapped by name to the robot's order."""
+        robot = self.robot
+        if traj.joint_names is None:
+            if traj.n_joints != robot.n_joints:
+                raise InputError(f"{traj.source or 'trajectory'}: has {traj.n_joints} unnamed joint columns but robot "
+                                 f"'{robot.id}' has {robot.n_joints} joints; expected a file that names its joints")
+            log.warning("%s: no joint names; assuming the robot's model order", traj.source)
+        else:
+            traj = traj.to_model_order(robot.joint_names)
+        return traj.qpos()
+
+    def foot_tracks(self, qs: np.ndarray, fps: float, world: np.ndarray | None = None) -> dict[str, FootTrack]:
+        """{left, right} lowest-point tracks of the robot's feet."""
+        s = self.settings
+        world = self.hulls.world_trajectory(self.robot.model, qs) if world is None else world
+        out = {}
+        for side, j in zip(("left", "right"), self.feet.joints):
+            out[side] = track_foot(world[:, self.hulls.joint == j], fps, s.z_floor, s.contact_height, s.contact_vz)
+        return out
+
+    def evaluate(self, traj, source=None, correspondence=None) -> ClipReport:
+        """Every metric of ``traj`` (a :class:`umr_pin.io.readers.Trajectory`).
+
+        Args:
+            traj: the robot trajectory (any reader's output).
+            source: optional :class:`umr_pin.sources.motion.SurfaceMotion` it was retargeted from; adds
+                ``contacts`` (ground-contact preservation) and ``root_path``.
+            correspondence: optional :class:`umr_pin.evaluate.fidelity.PointCorrespondence`; adds
+                ``fidelity`` (needs ``source``).
+        """
+        s, robot = self.settings, self.robot
+        qs = self.configurations(traj)
+        world = self.hulls.world_trajectory(robot.model, qs)
+        series: dict[str, np.ndarray] = {}
+        lowest = lowest_heights(world)
+        series["lowest_height"] = lowest - s.z_floor
+        metrics: dict = {
+            "format": REPORT_FORMAT,
+            "trajectory": traj.source,
+            "robot": robot.id,
+            "frames": int(len(qs)),
+            "fps": float(traj.fps),
+            "settings": asdict(s),
+            "floor": floor_penetration(lowest, s.z_floor, s.penetration_tol),
+            "joint_limits": _pop_series(limit_violations(qs[:, 7:], robot.lower, robot.upper, robot.joint_names,
+                                                         s.limit_tol), "limit_violation", series),
+            "joint_limits_description": _pop_series(limit_violations(
+                qs[:, 7:], *description_limits(robot), robot.joint_names, s.limit_tol),
+                "limit_violation_description", series),
+            "smoothness": joint_smoothness(qs[:, 7:], traj.fps, robot.joint_names),
+        }
+        series["max_joint_speed"] = speed_series(qs[:, 7:], traj.fps)
+        tracks = self.foot_tracks(qs, traj.fps, world)
+        metrics["foot_sliding"] = foot_sliding(tracks)
+        metrics["foot_sliding"]["links"] = list(self.feet.links)
+        for side, tr in tracks.items():
+            series[f"{side}_foot_height"] = tr.height
+            series[f"{side}_foot_slide"] = np.where(tr.contact, tr.slide_speed, np.nan)
+        if s.self_collision:
+            metrics["self_penetration"] = _pop_series(
+                self_penetration(robot, qs, self.checker, s.penetration_tol), "self_penetration", series)
+        if source is not None:
+            metrics.update(self._source_metrics(traj, qs, tracks, source, correspondence, series))
+        elif correspondence is not None:
+            raise InputError("evaluate: a correspondence needs the source motion it refers to (source=...)")
+        return ClipReport(_json_safe(metrics), series)
+
+    def _source_metrics(self, traj, qs, tracks, source, correspondence, series) -> dict:
+        from umr_pin.evaluate.source_contacts import (contact_preservation, root_path_deviation, source_foot_tracks,
+                                                      source_frames, source_pelvis)
+
+        s = self.settings
+        ids = source_frames(len(qs), traj.fps, source, traj.frame_ids)
+        out: dict = {}
+        if source.segments is not None:
+            src_tracks = source_foot_tracks(source, ids, traj.fps, s.contact_height, s.contact_vz)
+            out["contacts"] = contact_preservation(src_tracks, tracks)
+        else:
+            out["contacts"] = None
+            log.info("source has no segment labels; ground-contact preservation skipped")
+        tz = np.asarray(source.template)[:, 2]
+        scale = s.scale if s.scale is not None else self.robot.height / float(tz.max() - tz.min())
+        out["root_path"] = _pop_series(root_path_deviation(qs[:, :3], source_pelvis(source, ids), scale),
+                                       "root_path_deviation", series)
+        if correspondence is not None:
+            from umr_pin.evaluate.fidelity import fidelity
+
+            out["fidelity"] = _pop_series(fidelity(self.robot, qs, source, ids, correspondence), "fidelity", series)
+        return out
+
+
+def evaluate(traj, robot, source=None, correspondence=None, settings: EvalSettings = EvalSettings()) -> ClipReport:
+    """Metrics of one trajectory on ``robot`` (see :meth:`RobotEvaluator.evaluate`)."""
+    return RobotEvaluator(robot, settings).evaluate(traj, source, correspondence)
+
+
+#: (column, path into the metrics, unit) of the summary table.
+SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    ("floor_max_cm", ("floor", "max_depth"), "cm"),
+    ("floor_share", ("floor", "frame_share"), ""),
+    ("self_max_cm", ("self_penetration", "max_depth"), "cm"),
+    ("limit_count", ("joint_limits", "count"), ""),
+    ("limit_worst", ("joint_limits", "worst"), "rad"),
+    ("vel_p95", ("smoothness", "velocity", "p95"), "rad/s"),
+    ("acc_p95", ("smoothness", "acceleration", "p95"), "rad/s2"),
+    ("jerk_p95", ("smoothness", "jerk", "p95"), "rad/s3"),
+    ("slide_mean", ("foot_sliding", "mean"), "m/s"),
+    ("contact_recall", ("contacts", "recall"), ""),
+    ("root_dev_max", ("root_path", "max"), "m"),
+    ("fidelity_mean", ("fidelity", "position_error_mean"), "H"),
+)
+
+
+def metric_value(metrics: dict, path: Sequence[str]):
+    """The number at ``path`` in a metrics dict, or ``None`` when absent."""
+    x = metrics
+    for k in path:
+        if not isinstance(x, dict) or x.get(k) is None:
+            return None
+        x = x[k]
+    return x
+
+
+def summarize(reports: Sequence[ClipReport | dict]) -> dict:
+    """Batch summary: one row per clip and the mean / max of each column over the clips.
+
+    Returns:
+        ``{"columns": [...], "rows": [{"clip": ..., column: value}], "mean": {...}, "max": {...}}``
+        with depths in cm (columns ending ``_cm``).
+    """
+    rows = []
+    for r in reports:
+        m = r.metrics if isinstance(r, ClipReport) else r
+        row = {"clip": Path(str(m.get("trajectory", ""))).name}
+        for col, path, _ in SUMMARY_COLUMNS:
+            v = metric_value(m, path)
+            row[col] = None if v is None else float(v) * (100.0 if col.endswith("_cm") else 1.0)
+        rows.append(row)
+    cols = [c for c, _, _ in SUMMARY_COLUMNS if any(row[c] is not None for row in rows)]
+    agg = {"mean": {}, "max": {}}
+    for c in cols:
+        vals = np.array([row[c] for row in rows if row[c] is not None], dtype=float)
+        vals = vals[np.isfinite(vals)]
+        agg["mean"][c] = float(vals.mean()) if vals.size else None
+        agg["max"][c] = float(vals.max()) if vals.size else None
+    return {"columns": cols, "rows": [{k: row[k] for k in ("clip", *cols)} for row in rows], **agg}
+
+
+def format_table(summary: dict) -> str:
+    """A fixed-width text table of :func:`summarize`'s output."""
+    cols = summary["columns"]
+    width = max([len("clip")] + [len(r["clip"]) for r in summary["rows"]] + [4])
+    fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+    lines = ["  ".join([f"{'clip':<{width}}"] + [f"{c:>12}" for c in cols])]
+    for row in summary["rows"] + [dict(clip="MEAN", **summary["mean"]), dict(clip="MAX", **summary["max"])]:
+        lines.append("  ".join([f"{row['clip']:<{width}}"] + [f"{fmt(row.get(c)):>12}" for c in cols]))
+    return "\n".join(lines)
