@@ -1,17 +1,27 @@
 """Speed of the SMPL-X source on a full-size random model (10,475 vertices, 400 shape/expression
 columns, 486 pose blend shapes, 4 bones per vertex), so no licensed file is needed.
 
-Run ``python scripts/bench_smplx.py [frames]`` (default 600).  Reports model load time, posing cost
+Run ``OPENBLAS_NUM_THREADS=1 python scripts/bench_smplx.py [frames]`` (default 600).  Wall and CPU
+seconds are both reported: on the shared 2-core machine the wall time swings with the other jobs.  Reports model load time, posing cost
 per frame (``SmplxModel.pose``), the time of :func:`smplx_surface_motion` (dominated by its
 grounding pass, which poses every frame once) and of reading all frames back in 256-frame chunks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+@contextlib.contextmanager
+def _timed(out: dict[str, float], key: str, per: int = 1):
+    wall, cpu = time.perf_counter(), time.process_time()
+    yield
+    out[key + "_wall"] = (time.perf_counter() - wall) / per
+    out[key + "_cpu"] = (time.process_time() - cpu) / per
 
 
 def _full_size_model(path: Path, seed: int = 0) -> None:
@@ -45,9 +55,8 @@ def bench_smplx(n_frames: int = 600) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         model_file = Path(tmp) / "SMPLX_NEUTRAL.npz"
         _full_size_model(model_file)
-        t = time.perf_counter()
-        model = SmplxModel.load(model_file)
-        out["load_model_s"] = time.perf_counter() - t
+        with _timed(out, "load_model_s"):
+            model = SmplxModel.load(model_file)
         poses = rng.normal(0, 0.2, (n_frames, 165))
         poses[:, :3] = [np.pi / 2, 0.0, 0.0]
         motion = Path(tmp) / "clip.npz"
@@ -55,20 +64,20 @@ def bench_smplx(n_frames: int = 600) -> dict[str, float]:
                  mocap_frame_rate=np.array(120.0))
         v_shaped, joints = model.shape(np.zeros(16))
         full = poses.reshape(n_frames, 55, 3)[:256]
-        t = time.perf_counter()
-        model.pose(full, v_shaped, joints)
-        out["pose_ms_per_frame"] = 1e3 * (time.perf_counter() - t) / len(full)
-        t = time.perf_counter()
-        sm = smplx_surface_motion(motion, model_file)
-        out["surface_motion_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        for _ in sm.chunks(chunk_size=256):
-            pass
-        out["read_all_chunks_s"] = time.perf_counter() - t
+        model.pose(full[:8], v_shaped, joints)
+        with _timed(out, "pose_s_per_frame", len(full)):
+            model.pose(full, v_shaped, joints)
+        with _timed(out, "heights_s_per_frame", len(full)):
+            model.heights(full, v_shaped, joints, None, np.array([0.0, 0.0, 1.0]))
+        with _timed(out, "surface_motion_s"):
+            sm = smplx_surface_motion(motion, model_file)
+        with _timed(out, "read_all_chunks_s"):
+            for _ in sm.chunks(chunk_size=256):
+                pass
     return out
 
 
 if __name__ == "__main__":
     frames = int(sys.argv[1]) if len(sys.argv) > 1 else 600
     for key, value in bench_smplx(frames).items():
-        print(f"{key:>20}: {value:.3f}")
+        print(f"{key:>26}: {value:.4f}")

@@ -108,6 +108,17 @@ def test_pkl_and_npz_give_the_same_body(tmp_path, model, arrays, rng):
     assert np.abs(v3 - v1).max() > 1e-3
 
 
+def test_heights_are_the_posed_vertices_along_an_axis(model, rng):
+    n = 40  # crosses SKIN_BATCH
+    pose = rng.normal(0, 0.3, (n, 55, 3))
+    v_shaped, rest = model.shape(rng.normal(size=10))
+    transl = rng.normal(size=(n, 3))
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    verts, _ = model.pose(pose, v_shaped, rest, transl)
+    np.testing.assert_allclose(model.heights(pose, v_shaped, rest, transl, axis), verts @ axis, atol=1e-12)
+
+
 def _write_motion(path, motion):
     np.savez(path, **motion)
     return path

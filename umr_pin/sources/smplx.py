@@ -544,39 +544,59 @@ class SmplxModel:
         Returns:
             vertices (T, V, 3) and joints (T, 55, 3), metres, canonical frame of the motion.
         """
+        return self._pose(full_pose, v_shaped, rest_joints, transl, None)
+
+    def heights(self, full_pose: np.ndarray, v_shaped: np.ndarray, rest_joints: np.ndarray,
+                transl: np.ndarray | None, axis: np.ndarray) -> np.ndarray:
+        """``axis . v`` (T, V) of the posed vertices of :meth:`pose` for a unit ``axis`` (3,) of the
+        motion frame, skinning only that row of every bone transform (about 3x less skinning work)."""
+        return self._pose(full_pose, v_shaped, rest_joints, transl, np.asarray(axis, dtype=float))[0]
+
+    def _pose(self, full_pose: np.ndarray, v_shaped: np.ndarray, rest_joints: np.ndarray,
+              transl: np.ndarray | None, axis: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         full_pose = np.asarray(full_pose, dtype=float)
         n = full_pose.shape[0]
         rot = Rotation.from_rotvec(full_pose.reshape(-1, 3)).as_matrix().reshape(n, N_JOINTS, 3, 3)
         rest = np.broadcast_to(rest_joints, (n, N_JOINTS, 3))
         G = self.bone_transforms(rot, rest)
-        verts = np.empty((n, self.n_vertices, 3))
+        joints = G[..., :3, 3].copy()
+        if transl is not None:
+            joints += np.asarray(transl, dtype=float)[:, None, :]
+        out = np.empty((n, self.n_vertices, 3) if axis is None else (n, self.n_vertices))
         for b in range(0, n, BLEND_BATCH):
             blk = slice(b, min(n, b + BLEND_BATCH))
             feature = (rot[blk, 1:] - np.eye(3)).reshape(blk.stop - b, -1)  # (T, 486)
-            verts[blk] = (feature @ self.posedirs).reshape(-1, self.n_vertices, 3)
-            verts[blk] += v_shaped[blk] if np.ndim(v_shaped) == 3 else v_shaped
-            for s in range(b, blk.stop, SKIN_BATCH):
-                sl = slice(s, min(blk.stop, s + SKIN_BATCH))
-                verts[sl] = self._skin(G[sl], rest[sl], verts[sl])
-        joints = G[..., :3, 3].copy()
+            v_posed = (feature @ self.posedirs).reshape(-1, self.n_vertices, 3)
+            v_posed += v_shaped[blk] if np.ndim(v_shaped) == 3 else v_shaped
+            for s in range(0, blk.stop - b, SKIN_BATCH):
+                sub = slice(s, min(blk.stop - b, s + SKIN_BATCH))
+                frames = slice(b + sub.start, b + sub.stop)
+                out[frames] = self._skin(G[frames], rest[frames], v_posed[sub], axis)
         if transl is not None:
-            t = np.asarray(transl, dtype=float)[:, None, :]
-            verts += t
-            joints += t
-        return verts, joints
+            t = np.asarray(transl, dtype=float)
+            out += t[:, None, :] if axis is None else (t @ axis)[:, None]
+        return out, joints
 
-    def _skin(self, G: np.ndarray, rest_joints: np.ndarray, v_posed: np.ndarray) -> np.ndarray:
-        """``sum_j w_vj A_j [v; 1]`` for bone frames G (T, 55, 4, 4), rest joints (T, 55, 3), v_posed (T, V, 3)."""
+    def _skin(self, G: np.ndarray, rest_joints: np.ndarray, v_posed: np.ndarray,
+              axis: np.ndarray | None) -> np.ndarray:
+        """``sum_j w_vj A_j [v; 1]`` (T, V, 3), or its ``axis`` component (T, V), for bone frames
+        G (T, 55, 4, 4), rest joints (T, 55, 3) and posed rest vertices v_posed (T, V, 3)."""
         n = len(G)
         R = G[..., :3, :3]
         t = G[..., :3, 3] - np.einsum("tjab,tjb->tja", R, rest_joints)
-        A = np.concatenate([R.reshape(n, N_JOINTS, 9), t], axis=-1)  # (T, 55, 12)
-        # one (V, 55) x (55, T*12) product; a broadcast (V,55)@(T,55,12) matmul is ~10x slower here
+        if axis is None:
+            A = np.concatenate([R.reshape(n, N_JOINTS, 9), t], axis=-1)  # (T, 55, 12)
+        else:
+            A = np.concatenate([np.einsum("a,tjab->tjb", axis, R), (t @ axis)[..., None]], axis=-1)  # (T, 55, 4)
+        width = A.shape[-1]
+        # one (V, 55) x (55, T*k) product; a broadcast (V,55)@(T,55,k) matmul is ~10x slower here
         blended = np.asarray(self._skinning @ A.transpose(1, 0, 2).reshape(N_JOINTS, -1))
-        blended = blended.reshape(self.n_vertices, n, 12)  # (V, T, 12)
-        verts = np.einsum("vtab,vtb->vta", blended[..., :9].reshape(self.n_vertices, n, 3, 3),
-                          v_posed.transpose(1, 0, 2)) + blended[..., 9:]
-        return verts.transpose(1, 0, 2)
+        blended = blended.reshape(self.n_vertices, n, width)  # (V, T, k)
+        vp = v_posed.transpose(1, 0, 2)  # (V, T, 3)
+        if axis is None:
+            verts = np.einsum("vtab,vtb->vta", blended[..., :9].reshape(self.n_vertices, n, 3, 3), vp)
+            return (verts + blended[..., 9:]).transpose(1, 0, 2)
+        return (np.einsum("vtb,vtb->vt", blended[..., :3], vp) + blended[..., 3]).T
 
     def forward(self, global_orient: np.ndarray, body_pose: np.ndarray, hand_pose: np.ndarray | None = None,
                 jaw_pose: np.ndarray | None = None, eye_pose: np.ndarray | None = None,
@@ -872,11 +892,12 @@ def smplx_surface_motion(motion_path: str | Path, model_path: str | Path, up: st
             vs, js = model.shape(betas, expression[ids])
         return model.pose(full_pose[ids], vs, js, motion.transl[ids])
 
-    lowest = np.inf
+    lowest = np.inf  # grounding pass: world heights only, chunk by chunk
     for s in range(0, motion.n_frames, chunk_size):
         ids = np.arange(s, min(motion.n_frames, s + chunk_size))
-        verts, _ = canonical(ids)
-        lowest = min(lowest, float((verts @ R_world[2]).min()))
+        vs, js = (v_shaped, rest_joints) if expression is None else model.shape(betas, expression[ids])
+        heights = model.heights(full_pose[ids], vs, js, motion.transl[ids], R_world[2])
+        lowest = min(lowest, float(heights.min()))
     offset[2] = -lowest
 
     def pose_fn(ids: np.ndarray) -> np.ndarray:
