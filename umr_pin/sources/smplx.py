@@ -49,6 +49,8 @@ from scipy.spatial.transform import Rotation
 
 from umr_pin.conventions import UP, yup_to_zup
 from umr_pin.errors import InputError
+# the project's numpy-only allowlist; extended here rather than kept twice
+from umr_pin.io.readers import _RestrictedUnpickler as _DataUnpickler
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.segments import labels_from_skinning
 
@@ -122,40 +124,6 @@ CANONICAL_TO_WORLD = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]
 # Safe reading of pickles and npz members
 # --------------------------------------------------------------------------------------------------
 
-def _numpy_multiarray(name: str):
-    mod = getattr(np, "_core", None) or np.core
-    return getattr(mod.multiarray, name)
-
-
-def _numpy_numeric(name: str):
-    mod = getattr(np, "_core", None) or np.core
-    return getattr(mod.numeric, name)
-
-
-def _sparse(name: str):
-    import scipy.sparse
-
-    return getattr(scipy.sparse, name)
-
-
-def _builtin(name: str):
-    import builtins
-
-    return getattr(builtins, name)
-
-
-def _copyreg(name: str):
-    import copyreg
-
-    return getattr(copyreg, name)
-
-
-def _codecs_encode():
-    import codecs
-
-    return codecs.encode
-
-
 class _ChumpyArray:
     """Inert stand-in for a pickled ``chumpy.ch.Ch``: keeps the state, whose ``x`` is the array."""
 
@@ -174,43 +142,41 @@ _SPARSE_MODULES = {"scipy.sparse", "scipy.sparse.csc", "scipy.sparse._csc", "sci
 _SPARSE_NAMES = {"csc_matrix", "csr_matrix", "coo_matrix", "csc_array", "csr_array", "coo_array"}
 
 
-def _allowed_global(module: str, name: str):
-    """The object a pickle may reference as ``module.name``, or ``None`` when it is not allowed."""
-    if module in ("numpy.core.multiarray", "numpy._core.multiarray") and name in ("_reconstruct", "scalar"):
-        return _numpy_multiarray(name)
-    if module in ("numpy.core.numeric", "numpy._core.numeric") and name == "_frombuffer":
-        return _numpy_numeric(name)
-    if module == "numpy" and name in ("ndarray", "dtype"):
-        return getattr(np, name)
+def _model_global(module: str, name: str) -> Any:
+    """Globals a model pickle needs beyond the plain numpy data of :mod:`umr_pin.io.readers`, else ``None``."""
+    import copyreg
+
     if module in _SPARSE_MODULES and name in _SPARSE_NAMES:
-        return _sparse(name)
-    if module in ("copy_reg", "copyreg") and name == "_reconstructor":
-        return _copyreg(name)
-    if module in ("__builtin__", "builtins") and name in ("object", "set", "frozenset", "slice", "complex"):
-        return _builtin(name)
-    if module == "_codecs" and name == "encode":  # Python 3 protocol-2 encoding of bytes
-        return _codecs_encode()
+        return getattr(scipy.sparse, name)
+    if module in ("copy_reg", "copyreg") and name == "_reconstructor":  # Python 2 new-style objects
+        return copyreg._reconstructor
+    if module in ("__builtin__", "builtins") and name == "object":
+        return object
     if module == "chumpy.ch" and name == "Ch":
         return _ChumpyArray
     return None
 
 
-class _RestrictedUnpickler(pickle.Unpickler):
-    """Unpickler that resolves only numpy, scipy-sparse and plain-container globals."""
+class _RestrictedUnpickler(_DataUnpickler):
+    """The project's numpy-only unpickler (:mod:`umr_pin.io.readers`) plus scipy sparse matrices and
+    an inert reading of chumpy arrays; latin-1 decoding of Python 2 strings."""
 
     def __init__(self, file, source: str) -> None:
         super().__init__(file, encoding="latin1")
         self._source = source
 
-    def find_class(self, module: str, name: str):
-        obj = _allowed_global(module, name)
-        if obj is None and module.split(".")[0] == "chumpy":
+    def find_class(self, module: str, name: str) -> Any:
+        obj = _model_global(module, name)
+        if obj is not None:
+            return obj
+        if module.split(".")[0] == "chumpy":
             raise InputError(f"{self._source}: holds chumpy object '{module}.{name}', which is not read without "
                              "chumpy; use the .npz model file (or a chumpy-free .pkl) from " + SMPLX_URL)
-        if obj is None:
+        try:
+            return super().find_class(module, name)
+        except pickle.UnpicklingError:
             raise InputError(f"{self._source}: refusing to unpickle '{module}.{name}'; a model pickle may hold "
-                             "only numpy arrays, scipy sparse matrices and plain containers")
-        return obj
+                             "only numpy arrays, scipy sparse matrices and plain containers") from None
 
 
 def _unchumpy(obj: Any) -> Any:
