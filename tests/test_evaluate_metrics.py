@@ -1,0 +1,274 @@
+"""Known-answer tests of the clip metrics (floor, limits, smoothness, feet, self-penetration, source)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from umr_pin.errors import InputError
+from umr_pin.evaluate.feet import find_feet, track_foot
+from umr_pin.evaluate.fidelity import PointCorrespondence
+from umr_pin.evaluate.geometry import hull_points
+from umr_pin.evaluate.limits import limit_violations
+from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, summarize
+from umr_pin.evaluate.self_collision import self_penetration
+from umr_pin.evaluate.smoothness import joint_smoothness
+from umr_pin.io.readers import Trajectory, read_trajectory
+from umr_pin.robot.model import RobotModel
+from umr_pin.sources.motion import SurfaceMotion
+from umr_pin.sources.segments import INDEX
+
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return RobotModel.load("g1")
+
+
+@pytest.fixture(scope="module")
+def evaluator(g1):
+    return RobotEvaluator(g1, EvalSettings(self_collision=False))
+
+
+def _standing(g1) -> np.ndarray:
+    return g1.set_root_on_floor(g1.neutral())
+
+
+def _traj(g1, qs, fps=FPS, frame_ids=None) -> Trajectory:
+    return Trajectory.from_qpos(np.asarray(qs), g1.joint_names, fps, source="test", frame_ids=frame_ids)
+
+
+# ------------------------------------------------------------------------------------------ geometry
+def test_hull_lowest_point_equals_lowest_mesh_vertex(g1, evaluator, rng):
+    q = g1.neutral()
+    q[7:] = rng.uniform(np.maximum(g1.lower, -1), np.minimum(g1.upper, 1))
+    q[3:7] = [0.2, -0.1, 0.3, 0.9]
+    q[3:7] /= np.linalg.norm(q[3:7])
+    hull_z = evaluator.hulls.world(g1.model, g1.model.createData(), q)[:, 2].min()
+    mesh_z = g1.geometry_vertices(q)[:, 2].min()
+    assert hull_z == pytest.approx(mesh_z, abs=1e-9)
+    assert len(evaluator.hulls.local) < 0.1 * len(g1.geometry_vertices(q))
+
+
+def test_feet_are_the_lowest_leaf_links_left_then_right(g1, evaluator):
+    assert evaluator.feet.links == ("left_ankle_roll_link", "right_ankle_roll_link")
+
+
+# ------------------------------------------------------------------------------------------ floor
+def test_trajectory_sunk_2cm_reports_2cm_penetration(g1, evaluator):
+    q = _standing(g1)
+    qs = np.repeat(q[None], 6, axis=0)
+    qs[2:4, 2] -= 0.02
+    floor = evaluator.evaluate(_traj(g1, qs)).metrics["floor"]
+    assert floor["max_depth"] == pytest.approx(0.02, abs=1e-9)
+    assert floor["mean_depth"] == pytest.approx(0.02, abs=1e-9)
+    assert floor["frame_share"] == pytest.approx(2 / 6)
+    assert floor["worst_frame"] in (2, 3)
+
+
+def test_floor_height_setting_moves_the_floor(g1):
+    qs = np.repeat(_standing(g1)[None], 3, axis=0)
+    ev = RobotEvaluator(g1, EvalSettings(z_floor=0.05, self_collision=False))
+    assert ev.evaluate(_traj(g1, qs)).metrics["floor"]["max_depth"] == pytest.approx(0.05, abs=1e-9)
+
+
+# ------------------------------------------------------------------------------------------ limits
+def test_joint_past_its_limit_by_01_rad_is_counted_with_01(g1, evaluator):
+    qs = np.repeat(_standing(g1)[None], 5, axis=0)
+    k = g1.joint_index("left_elbow_joint")
+    qs[1:4, 7 + k] = g1.upper[k] + 0.1
+    lim = evaluator.evaluate(_traj(g1, qs)).metrics["joint_limits"]
+    assert lim["count"] == 3 and lim["frames"] == 3
+    assert lim["worst"] == pytest.approx(0.1, abs=1e-12)
+    assert lim["worst_joint"] == "left_elbow_joint"
+    assert set(lim["per_joint"]) == {"left_elbow_joint"}
+
+
+def test_lower_limit_violation_and_no_violation():
+    lo, hi = np.array([-1.0, 0.0]), np.array([1.0, 2.0])
+    q = np.array([[0.0, 1.0], [0.0, -0.25]])
+    out = limit_violations(q, lo, hi, ["a", "b"])
+    assert out["count"] == 1 and out["worst"] == pytest.approx(0.25) and out["worst_joint"] == "b"
+    assert limit_violations(q[:1], lo, hi, ["a", "b"])["count"] == 0
+
+
+# ------------------------------------------------------------------------------------------ smoothness
+def test_cubic_joint_motion_has_the_exact_derivatives():
+    t = np.arange(20) / FPS
+    q = np.stack([2.0 * t, 0.5 * t**3], axis=1)  # joint 0: 2 rad/s; joint 1: jerk 3 rad/s^3
+    out = joint_smoothness(q, FPS, ["lin", "cub"])
+    assert out["jerk"]["max"] == pytest.approx(3.0, rel=1e-6)
+    assert out["jerk"]["p95"] == pytest.approx(3.0, rel=1e-6)
+    assert out["velocity"]["p95"] >= 2.0 - 1e-9
+    assert out["acceleration"]["max"] == pytest.approx(3.0 * t[-2], rel=1e-3)  # 3 t at the last second difference
+
+
+# ------------------------------------------------------------------------------------------ feet
+def test_foot_dragged_at_5cm_per_s_reads_5cm_per_s(g1, evaluator):
+    q = _standing(g1)
+    qs = np.repeat(q[None], 31, axis=0)
+    qs[:, 0] += 0.05 * np.arange(31) / FPS
+    slide = evaluator.evaluate(_traj(g1, qs)).metrics["foot_sliding"]
+    assert slide["mean"] == pytest.approx(0.05, abs=1e-9)
+    assert slide["max"] == pytest.approx(0.05, abs=1e-9)
+    assert slide["feet"]["left"]["contact_share"] == 1.0
+
+
+def test_lifted_feet_are_not_in_contact_and_rolling_does_not_slide():
+    # a point set (a "foot") rolling about the floor contact line: the lowest material point does not move
+    theta = np.linspace(0.0, 0.3, 10)
+    local = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 0.0, 0.1], [0.2, 0.0, 0.1]])
+    pts = []
+    for a in theta:  # rotation about the y axis through the heel point (0, 0, 0)
+        R = np.array([[np.cos(a), 0, -np.sin(a)], [0, 1, 0], [np.sin(a), 0, np.cos(a)]])
+        pts.append(local @ R.T)
+    tr = track_foot(np.stack(pts), FPS)
+    assert tr.contact.all()
+    assert np.abs(tr.slide_speed).max() < 1e-12
+    lifted = track_foot(np.stack(pts) + [0, 0, 0.2], FPS)
+    assert not lifted.contact.any()
+
+
+# ------------------------------------------------------------------------------------------ self
+_TWO_SPHERES = """<mujoco model="spheres">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base" pos="0 0 1">
+      <geom type="sphere" size="0.1"/>
+      <body name="mid" pos="0 0 0">
+        <joint name="slide1" type="slide" axis="1 0 0" range="-1 1"/>
+        <inertial pos="0 0 0" mass="0.1" diaginertia="1e-4 1e-4 1e-4"/>
+        <body name="tip" pos="0.5 0 0">
+          <joint name="slide2" type="slide" axis="1 0 0" range="-1 1"/>
+          <geom type="sphere" size="0.1"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_two_spheres_overlapping_3cm_report_3cm_self_penetration(tmp_path):
+    path = tmp_path / "spheres.xml"
+    path.write_text(_TWO_SPHERES)
+    robot = RobotModel.load(path)
+    qs = np.repeat(robot.neutral()[None], 3, axis=0)
+    qs[1, 7] = -0.33  # centres 0.17 apart, radii 0.1 + 0.1
+    out = self_penetration(robot, qs)
+    assert out["pairs_checked"] == 1  # base/tip are not adjacent (mid sits between them)
+    assert out["max_depth"] == pytest.approx(0.03, abs=1e-5)
+    assert out["frame_share"] == pytest.approx(1 / 3)
+    assert out["worst_frame"] == 1
+
+
+def test_g1_crossed_legs_penetrate_and_neutral_does_not(g1):
+    q0 = _standing(g1)
+    crossed = g1.configuration({"left_hip_roll_joint": -0.5, "right_hip_roll_joint": 0.5}, q0)
+    out = self_penetration(g1, np.stack([q0, crossed]))
+    assert out["series"][0] == 0.0 and out["series"][1] > 0.02
+
+
+# ------------------------------------------------------------------------------------------ source
+def _box_source(foot_z: np.ndarray, fps: float = FPS) -> SurfaceMotion:
+    """Three vertex clusters (left foot, right foot, hips); the feet at heights foot_z (T, 2)."""
+    template = np.array([[0, 0.1, 0.0], [0.1, 0.1, 0.0], [0, 0.1, 0.05],
+                         [0, -0.1, 0.0], [0.1, -0.1, 0.0], [0, -0.1, 0.05],
+                         [0, 0, 0.9], [0.1, 0, 0.9], [0, 0, 1.7]], dtype=float)
+    seg = np.array([INDEX["leftFoot"]] * 3 + [INDEX["rightFoot"]] * 3 + [INDEX["hips"]] * 3)
+    faces = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])
+
+    def pose(ids):
+        v = np.repeat(template[None], len(ids), axis=0)
+        v[:, 0:3, 2] += foot_z[ids, 0, None]
+        v[:, 3:6, 2] += foot_z[ids, 1, None]
+        v[:, :, 0] += 0.1 * ids[:, None] / fps  # walks forward at 0.1 m/s (pelvis path)
+        return v
+
+    return SurfaceMotion(template, faces, seg, fps, len(foot_z), pose)
+
+
+def test_source_contacts_the_robot_keeps_give_recall_and_precision(g1, evaluator):
+    T = 12
+    foot_z = np.zeros((T, 2))
+    foot_z[6:, 0] = 0.3  # the source lifts its left foot for the second half (robot keeps it down)
+    source = _box_source(foot_z)
+    qs = np.repeat(_standing(g1)[None], T, axis=0)
+    rep = evaluator.evaluate(_traj(g1, qs, frame_ids=np.arange(T)), source=source)
+    c = rep.metrics["contacts"]
+    # the source's left foot leaves at frame 6 (frame 5's central difference sees the lift as vertical speed)
+    assert c["right"]["recall"] == 1.0 and c["right"]["precision"] == 1.0
+    assert c["left"]["recall"] == 1.0
+    assert c["left"]["precision"] == pytest.approx(c["left"]["source_contact_frames"] / T)
+    assert c["left"]["source_contact_frames"] < 7
+    # the robot stands still while the source pelvis moves 0.1 m/s * scale
+    root = rep.metrics["root_path"]
+    assert root["final"] == pytest.approx(0.1 * (T - 1) / FPS * root["scale"], rel=1e-9)
+
+
+def test_fidelity_is_zero_on_the_bound_points_and_the_offset_over_height(g1):
+    ev = RobotEvaluator(g1, EvalSettings(self_collision=False))
+    T = 4
+    qs = np.repeat(_standing(g1)[None], T, axis=0)
+    qs[:, 7 + g1.joint_index("left_elbow_joint")] = np.linspace(0, 1, T)
+    hp = ev.hulls
+    sel = np.arange(0, len(hp.local), 500)
+    joint, local = hp.joint[sel], hp.local[sel]
+    world = hp.world_trajectory(g1.model, qs)[:, sel]  # (T, N, 3)
+    N = len(sel)
+    faces = np.stack([np.arange(N)] * 3, axis=1)  # degenerate triangles: one vertex each
+    bary = np.tile([1.0, 0.0, 0.0], (N, 1))
+    corr = PointCorrespondence(joint, local, None, np.arange(N), bary, np.full(N, INDEX["torso"]), scale=1.0)
+    for offset, expected in ((0.0, 0.0), (0.1, 0.1 / g1.height)):
+        verts = world + [offset, 0.0, 0.0]
+        src = SurfaceMotion(verts[0], faces, None, FPS, T, lambda ids, v=verts: v[ids])
+        fid = ev.evaluate(_traj(g1, qs), source=src, correspondence=corr).metrics["fidelity"]
+        assert fid["position_error_mean"] == pytest.approx(expected, abs=1e-9)
+        assert fid["segments"]["torso"]["position_error_mean"] == pytest.approx(expected, abs=1e-9)
+
+
+def test_correspondence_without_source_is_an_error(g1, evaluator):
+    qs = np.repeat(_standing(g1)[None], 2, axis=0)
+    corr = PointCorrespondence(np.array([1]), np.zeros((1, 3)), None, np.array([0]), np.array([[1.0, 0, 0]]),
+                               np.array([0]))
+    with pytest.raises(InputError, match="source"):
+        evaluator.evaluate(_traj(g1, qs), correspondence=corr)
+
+
+# ------------------------------------------------------------------------------------------ reports
+def test_report_json_and_summary(g1, evaluator, tmp_path):
+    q = _standing(g1)
+    a = np.repeat(q[None], 4, axis=0)
+    b = a.copy()
+    b[:, 2] -= 0.03
+    ra, rb = evaluator.evaluate(_traj(g1, a)), evaluator.evaluate(_traj(g1, b))
+    path = rb.write(tmp_path / "clip.json")
+    loaded = json.loads(path.read_text())
+    assert loaded["floor"]["max_depth"] == pytest.approx(0.03, abs=1e-9)
+    assert "series" not in loaded["joint_limits"]
+    s = summarize([ra, loaded])
+    assert [r["floor_max_cm"] for r in s["rows"]] == pytest.approx([0.0, 3.0], abs=1e-6)
+    assert s["mean"]["floor_max_cm"] == pytest.approx(1.5, abs=1e-6)
+    assert s["max"]["floor_max_cm"] == pytest.approx(3.0, abs=1e-6)
+    assert "contact_recall" not in s["columns"]
+
+
+def test_unnamed_columns_of_the_wrong_count_are_an_error(g1, evaluator):
+    qs = np.zeros((2, 7 + 5))
+    qs[:, 6] = 1.0
+    with pytest.raises(InputError, match="joint columns"):
+        evaluator.evaluate(Trajectory.from_qpos(qs, None, FPS))
+
+
+# ------------------------------------------------------------------------------------------ shared data
+@pytest.mark.shared_data
+def test_shared_gmr_clip_matches_the_data_readme(g1, evaluator, shared_data):
+    traj = read_trajectory(shared_data / "gmr" / "cmu_131_01_g1_h1.75.npz")
+    m = evaluator.evaluate(traj).metrics
+    assert m["floor"]["max_depth"] == pytest.approx(0.043, abs=0.002)
+    assert 0.02 <= m["floor"]["median_clearance"] <= 0.03  # feet hovering 2-3 cm
+    assert 0.08 <= m["foot_sliding"]["median"] <= 0.25  # README: ~0.15 m/s in contact
+    assert m["joint_limits_description"]["count"] == 0  # against the URDF's own limits

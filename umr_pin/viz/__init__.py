@@ -1,0 +1,1 @@
+"""Headless pictures (matplotlib Agg): robot renders, contact sheets, GIFs, metric plots; the web viewer."""
