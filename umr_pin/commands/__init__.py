@@ -7,4 +7,6 @@ A command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run
 COMMANDS: tuple[str, ...] = (
     "robots",
     "export",
+    "compare",
+    "batch",
 )
