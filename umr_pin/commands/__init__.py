@@ -8,5 +8,4 @@ COMMANDS: tuple[str, ...] = (
     "robots",
     "export",
     "compare",
-    "batch",
 )
