@@ -8,7 +8,9 @@ their joint and its parent.  Shape, expression and pose blend shapes are small r
 
 from __future__ import annotations
 
+import io
 import pickle
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -99,17 +101,37 @@ def save_npz(path: Path, model: dict) -> Path:
     return Path(path)
 
 
+class _Py2Pickler(pickle._Pickler):
+    """Writes bytes as Python 2 ``str`` opcodes (SHORT_BINSTRING / BINSTRING), as Python 2 did."""
+
+    dispatch = dict(pickle._Pickler.dispatch)
+
+    def _save_py2_str(self, obj: bytes) -> None:
+        n = len(obj)
+        head = pickle.SHORT_BINSTRING + bytes([n]) if n < 256 else pickle.BINSTRING + struct.pack("<i", n)
+        self.write(head + obj)
+        self.memoize(obj)
+
+    dispatch[bytes] = _save_py2_str
+
+
 def save_pkl(path: Path, model: dict) -> Path:
-    """The model as an official-style ``.pkl``: sparse CSC regressor, uint32 kintree with root
-    4294967295, posedirs flattened to (P, V*3), protocol 2 (as the Python 2 files)."""
+    """The model as an official-style Python 2 ``.pkl``: protocol 2, array data as py2 ``str``, the
+    module names of numpy 1 / old scipy (``numpy.core.multiarray``, ``scipy.sparse.csc``), sparse CSC
+    regressor, uint32 kintree with root 4294967295, posedirs flattened to (P, V*3)."""
     m = dict(model)
     m["J_regressor"] = scipy.sparse.csc_matrix(model["J_regressor"])
     kt = model["kintree_table"].astype(np.int64).copy()
     kt[0, 0] = 4294967295
     m["kintree_table"] = kt.astype(np.uint32)
     m["posedirs"] = model["posedirs"].reshape(-1, N_POSE).T.copy()
-    with open(path, "wb") as fh:
-        pickle.dump(m, fh, protocol=2)
+    buf = io.BytesIO()
+    _Py2Pickler(buf, protocol=2).dump(m)
+    data = buf.getvalue()
+    for new, old in ((b"numpy.core.multiarray\n", b"numpy._core.multiarray\n"),
+                     (b"scipy.sparse.csc\n", b"scipy.sparse._csc\n")):
+        data = data.replace(pickle.GLOBAL + old, pickle.GLOBAL + new)
+    Path(path).write_bytes(data)
     return Path(path)
 
 

@@ -91,7 +91,7 @@ def test_pose_blend_shapes_known_answer(model, arrays):
     assert np.abs(expected - arrays["v_template"]).max() > 1e-4  # the blend shape does move them
 
 
-def test_pkl_and_npz_give_the_same_body(tmp_path, model, arrays, rng):
+def test_python2_pkl_and_npz_give_the_same_body(tmp_path, model, arrays, rng):
     pkl = sx.SmplxModel.load(save_pkl(tmp_path / "SMPLX_NEUTRAL.pkl", arrays))
     assert hasattr(pkl.J_regressor, "tocsr") and pkl.parents[0] == -1
     n = 3
