@@ -10,7 +10,8 @@ scaled by ``sqrt(w)``, so the block contributes ``w * (raw residual)^2`` to ``||
 
 Blocks that read bound points accept an optional :class:`~umr_pin.retarget.points.PointKinematics`
 ``kin`` computed once at ``q`` for ALL points of ``points`` (so five blocks of one linearisation share
-one Jacobian pass); without it they evaluate only the points they use.
+one Jacobian pass); when ``kin`` is absent or belongs to another point set they evaluate only the
+points they use.
 """
 
 from __future__ import annotations
@@ -63,10 +64,9 @@ def check_index(name: str, index: np.ndarray, points: BoundPoints) -> np.ndarray
 
 def point_rows(points: BoundPoints, index: np.ndarray, model: pin.Model, data: pin.Data, q: np.ndarray,
                kin: PointKinematics | None) -> PointKinematics:
-    """Kinematics of ``points[index]``: sliced from ``kin`` (computed at q for all points) or evaluated."""
-    if kin is not None:
-        if kin.positions.shape[0] != len(points):
-            raise InputError(f"kin holds {kin.positions.shape[0]} points, the block's point set has {len(points)}")
+    """Kinematics of ``points[index]``: sliced from ``kin`` when it was computed (at q) for this very
+    point set, else evaluated here."""
+    if kin is not None and kin.points is points:
         return PointKinematics(kin.positions[index], kin.normals[index], kin.Jp[index], kin.Jn[index])
     return points.evaluate(model, data, q, idx=index)
 

@@ -165,7 +165,7 @@ class FloorPoints:
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
              kin: PointKinematics | None = None) -> ConstraintRows:
         """The floor rows at q.  ``kin`` (all points at q) avoids recomputation."""
-        if kin is not None:
+        if kin is not None and kin.points is self.points:
             idx = self.select(kin.positions[:, 2])
             z, Jz = kin.positions[idx, 2], kin.Jp[idx, 2, :]
         else:

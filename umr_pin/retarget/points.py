@@ -87,12 +87,15 @@ class PointKinematics:
         normals: (N, 3) unit, world frame.
         Jp: (N, 3, nv) position Jacobians w.r.t. the tangent dq.
         Jn: (N, 3, nv) normal Jacobians w.r.t. the tangent dq.
+        points: the :class:`BoundPoints` evaluated (all of them), or ``None`` for a subset; blocks
+            use a shared ``kin`` only when it was computed for their own point set.
     """
 
     positions: np.ndarray
     normals: np.ndarray
     Jp: np.ndarray = field(repr=False)
     Jn: np.ndarray = field(repr=False)
+    points: "BoundPoints | None" = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -197,7 +200,7 @@ class BoundPoints:
         Ja = J_ang[inv]
         Jp = J_lin[inv] - cross_columns(p - o[inv], Ja)
         Jn = -cross_columns(n, Ja)
-        return PointKinematics(p, n, Jp, Jn)
+        return PointKinematics(p, n, Jp, Jn, self if idx is None else None)
 
     # --- Pinocchio frames -----------------------------------------------------------------
     def add_frames(self, model: pin.Model, prefix: str = "bound_point") -> np.ndarray:

@@ -1,0 +1,143 @@
+"""One frame of Stage II: damped Gauss-Newton iterations over residual and constraint blocks.
+
+Iteration k at q_k:
+  1. r, J = stacked residual blocks at q_k (sharing one bound-point kinematics pass);
+  2. lb, ub = joint-limit bounds; rows = constraint blocks linearised at q_k;
+  3. dq = StepQP.solve(r, J, lb, ub, rows)           (see :mod:`umr_pin.retarget.qp`);
+  4. q_{k+1} = clamp(pin.integrate(q_k, dq)).
+:class:`FrameSolver` runs ``iters`` iterations (``first_iters`` on the first frame of a pass), stops
+early when ||dq|| or the relative cost change falls below a tolerance, and reports the frame cost
+AFTER the last step (mean squared residual row at the returned q; the reference reports it before
+the final step).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.errors import ConfigError
+from umr_pin.retarget.blocks import ResidualBlock, stack_residuals
+from umr_pin.retarget.constraints import ConstraintRows, JointLimits
+from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.retarget.qp import QPSettings, StepQP
+
+log = logging.getLogger(__name__)
+
+
+class ConstraintBlock(Protocol):
+    """Anything with ``rows(model, data, q, kin=None) -> ConstraintRows``."""
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+             kin: PointKinematics | None = None) -> ConstraintRows: ...
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Iteration settings of :class:`FrameSolver`.
+
+    Attributes:
+        iters: Gauss-Newton iterations per frame (reference 1).
+        first_iters: iterations at the first frame of a pass (reference 15).
+        step_tol: stop when ||dq||_2 is below it.
+        cost_tol: stop when the cost changed by less than this fraction.
+        qp: settings of the step QP.
+    """
+
+    iters: int = 1
+    first_iters: int = 15
+    step_tol: float = 1e-6
+    cost_tol: float = 1e-6
+    qp: QPSettings = field(default_factory=QPSettings)
+
+    def __post_init__(self) -> None:
+        if self.iters < 1 or self.first_iters < 1:
+            raise ConfigError(f"SolverSettings: iters and first_iters must be >= 1, got {self.iters}, "
+                              f"{self.first_iters}")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """Outcome of one frame.
+
+    Attributes:
+        q: (nq,) the solved configuration.
+        cost: mean squared residual row at ``q`` (after the last step).
+        flags: OR of the step flags (1 QP fallback, 2 trust region hit, 4 constraint relaxed).
+        iterations: Gauss-Newton iterations run.
+        solves: QP solves spent.
+    """
+
+    q: np.ndarray
+    cost: float
+    flags: int
+    iterations: int
+    solves: int
+
+
+def _cost(r: np.ndarray) -> float:
+    return float(np.mean(r * r)) if r.size else 0.0
+
+
+class FrameSolver:
+    """Iterates Gauss-Newton steps for one frame; keep one per robot and pass (it owns the QP object).
+
+    Args:
+        model: the Pinocchio model (free-flyer root expected at q[0:7]).
+        limits: joint limits (default: the model's).
+        settings: :class:`SolverSettings`.
+        trust_dofs: DoFs under the trust region (default: all but the six root DoFs).
+    """
+
+    def __init__(self, model: pin.Model, limits: JointLimits | None = None,
+                 settings: SolverSettings = SolverSettings(), trust_dofs: np.ndarray | None = None) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.limits = limits or JointLimits.from_model(model)
+        self.settings = settings
+        self.qp = StepQP(model.nv, trust_dofs, settings.qp)
+
+    def linearise(self, q: np.ndarray, residuals: Sequence[ResidualBlock],
+                  points: BoundPoints | None = None) -> tuple[np.ndarray, np.ndarray, PointKinematics | None]:
+        """(r, J, kin) at ``q``; ``kin`` is the shared kinematics of ``points`` (or ``None``)."""
+        kin = points.evaluate(self.model, self.data, q) if points is not None else None
+        r, J = stack_residuals(residuals, self.model, self.data, q, kin)
+        return r, J, kin
+
+    def step(self, q: np.ndarray, residuals: Sequence[ResidualBlock], constraints: Sequence[ConstraintBlock] = (),
+             points: BoundPoints | None = None, linearisation=None):
+        """One iteration: returns (q_next, StepResult, cost at q)."""
+        r, J, kin = linearisation if linearisation is not None else self.linearise(q, residuals, points)
+        lb, ub = self.limits.bounds(self.model, q)
+        rows = [c.rows(self.model, self.data, q, kin) for c in constraints]
+        res = self.qp.solve(r, J, lb, ub, rows)
+        q_next = self.limits.clamp(self.model, pin.integrate(self.model, q, res.dq))
+        return pin.normalize(self.model, q_next), res, _cost(r)
+
+    def solve(self, q_init: np.ndarray, residuals: Sequence[ResidualBlock],
+              constraints: Sequence[ConstraintBlock] = (), points: BoundPoints | None = None,
+              first: bool = False, iters: int | None = None) -> FrameResult:
+        """Run the iterations of one frame from ``q_init`` (the warm start)."""
+        n_iter = iters if iters is not None else (self.settings.first_iters if first else self.settings.iters)
+        q = self.limits.clamp(self.model, np.asarray(q_init, dtype=float))
+        lin = self.linearise(q, residuals, points)
+        cost = _cost(lin[0])
+        flags, solves, done = 0, 0, 0
+        for _ in range(n_iter):
+            q_next, res, _ = self.step(q, residuals, constraints, points, lin)
+            flags |= res.flags
+            solves += res.solves
+            done += 1
+            lin = self.linearise(q_next, residuals, points)
+            new_cost = _cost(lin[0])
+            small_step = float(np.linalg.norm(res.dq)) < self.settings.step_tol
+            # |change| and not decrease: a step that restores feasibility may raise the cost
+            small_gain = abs(cost - new_cost) < self.settings.cost_tol * max(cost, 1e-300)
+            q, cost = q_next, new_cost
+            if small_step or small_gain:
+                break
+        return FrameResult(q, cost, flags, done, solves)
