@@ -8,4 +8,5 @@ COMMANDS: tuple[str, ...] = (
     "robots",
     "export",
     "compare",
+    "batch",
 )
