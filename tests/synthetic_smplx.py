@@ -12,6 +12,7 @@ import io
 import pickle
 import struct
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse
@@ -104,7 +105,7 @@ def save_npz(path: Path, model: dict) -> Path:
 class _Py2Pickler(pickle._Pickler):
     """Writes bytes as Python 2 ``str`` opcodes (SHORT_BINSTRING / BINSTRING), as Python 2 did."""
 
-    dispatch = dict(pickle._Pickler.dispatch)
+    dispatch: ClassVar[dict] = dict(pickle._Pickler.dispatch)
 
     def _save_py2_str(self, obj: bytes) -> None:
         n = len(obj)

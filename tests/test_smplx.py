@@ -9,9 +9,16 @@ import pickle
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from synthetic_smplx import (
+    N_POSE,
+    box_owner,
+    make_model,
+    make_motion,
+    save_npz,
+    save_pkl,
+    zup_to_yup_motion,
+)
 
-from synthetic_smplx import (N_POSE, box_owner, make_model, make_motion, save_npz, save_pkl,
-                             zup_to_yup_motion)
 from umr_pin.errors import InputError
 from umr_pin.sources import smplx as sx
 from umr_pin.sources.segments import INDEX
@@ -43,8 +50,8 @@ def _subtree(j: int) -> np.ndarray:
 
 
 def _zero_pose(n: int = 1):
-    return dict(global_orient=np.zeros((n, 3)), body_pose=np.zeros((n, 63)), hand_pose=np.zeros((n, 90)),
-                jaw_pose=np.zeros((n, 3)), eye_pose=np.zeros((n, 6)))
+    return {"global_orient": np.zeros((n, 3)), "body_pose": np.zeros((n, 63)), "hand_pose": np.zeros((n, 90)),
+            "jaw_pose": np.zeros((n, 3)), "eye_pose": np.zeros((n, 6))}
 
 
 def test_zero_pose_is_template_plus_shape_blend(model, arrays, rng):
@@ -95,10 +102,10 @@ def test_python2_pkl_and_npz_give_the_same_body(tmp_path, model, arrays, rng):
     pkl = sx.SmplxModel.load(save_pkl(tmp_path / "SMPLX_NEUTRAL.pkl", arrays))
     assert hasattr(pkl.J_regressor, "tocsr") and pkl.parents[0] == -1
     n = 3
-    args = dict(global_orient=rng.normal(size=(n, 3)), body_pose=rng.normal(0, 0.3, (n, 63)),
-                hand_pose=rng.normal(0, 0.3, (n, 90)), jaw_pose=rng.normal(0, 0.1, (n, 3)),
-                eye_pose=rng.normal(0, 0.1, (n, 6)), betas=rng.normal(size=10), transl=rng.normal(size=(n, 3)),
-                expression=rng.normal(size=(n, 10)))
+    args = {"global_orient": rng.normal(size=(n, 3)), "body_pose": rng.normal(0, 0.3, (n, 63)),
+            "hand_pose": rng.normal(0, 0.3, (n, 90)), "jaw_pose": rng.normal(0, 0.1, (n, 3)),
+            "eye_pose": rng.normal(0, 0.1, (n, 6)), "betas": rng.normal(size=10),
+            "transl": rng.normal(size=(n, 3)), "expression": rng.normal(size=(n, 10))}
     v1, j1 = model.forward(**args)
     v2, j2 = pkl.forward(**args)
     np.testing.assert_allclose(v1, v2, atol=1e-12)

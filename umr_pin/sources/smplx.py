@@ -49,7 +49,6 @@ from scipy.spatial.transform import Rotation
 
 from umr_pin.conventions import UP, yup_to_zup
 from umr_pin.errors import InputError
-# the project's numpy-only allowlist; extended here rather than kept twice
 from umr_pin.io.readers import _RestrictedUnpickler as _DataUnpickler
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.segments import labels_from_skinning
@@ -320,7 +319,7 @@ class SmplxModel:
 
     # ---------------------------------------------------------------- loading
     @classmethod
-    def load(cls, path: str | Path, gender: str = "neutral") -> "SmplxModel":
+    def load(cls, path: str | Path, gender: str = "neutral") -> SmplxModel:
         """Load ``SMPLX_*.npz`` / ``.pkl`` (or ``SMPLX_<GENDER>`` from a folder).
 
         Raises:
@@ -344,7 +343,7 @@ class SmplxModel:
                                 else "unknown")
 
     @classmethod
-    def _from_arrays(cls, data: dict, file: Path, gender: str) -> "SmplxModel":
+    def _from_arrays(cls, data: dict, file: Path, gender: str) -> SmplxModel:
         def bad(key: str, expected: str, got: Any) -> InputError:
             return InputError(f"SMPL-X model {file}: '{key}' must be {expected}, got shape {np.shape(got)}")
 
@@ -404,7 +403,7 @@ class SmplxModel:
     # ---------------------------------------------------------------- sizes
     @property
     def n_vertices(self) -> int:
-        return int(len(self.v_template))
+        return len(self.v_template)
 
     @property
     def n_betas(self) -> int:
@@ -629,7 +628,7 @@ class SmplxMotion:
 
     @property
     def n_frames(self) -> int:
-        return int(len(self.full_pose))
+        return len(self.full_pose)
 
 
 _MOTION_KEYS = ["poses", "pose_aa", "root_orient", "pose_body", "pose_hand", "pose_jaw", "pose_eye", "trans",
