@@ -44,6 +44,8 @@ from umr_pin.errors import InputError
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.segments import INDEX, SEGMENTS
 
+__all__ = ["mesh_sequence_surface_motion"]
+
 log = logging.getLogger(__name__)
 
 #: Frame rate assumed when neither the argument nor the file gives one.

@@ -53,6 +53,9 @@ from umr_pin.io.readers import _RestrictedUnpickler as _DataUnpickler
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.segments import labels_from_skinning
 
+__all__ = ["JOINT_NAMES", "JOINT_SEGMENTS", "PARENTS", "SMPLX_URL", "SmplxModel", "SmplxMotion", "detect_up",
+           "load_pickle", "load_smplx_motion", "read_npz", "resolve_model_file", "smplx_surface_motion"]
+
 log = logging.getLogger(__name__)
 
 #: Where users obtain the model files.
@@ -670,8 +673,9 @@ def load_smplx_motion(path: str | Path) -> SmplxMotion:
         if p.ndim == 3 and p.shape[2] == 3:
             p = p.reshape(len(p), -1)
         if p.ndim != 2 or p.shape[1] not in (3 * N_JOINTS, 66):
+            hint = " (156 values are SMPL+H poses, which this SMPL-X source does not read)" if p.shape[-1] == 156 else ""
             raise InputError(f"{path}: '{pose_key}' must be (T, 165) or (T, 55, 3) SMPL-X poses, got shape "
-                             f"{np.shape(d[pose_key])}")
+                             f"{np.shape(d[pose_key])}{hint}")
         n = len(p)
         full = np.zeros((n, 3 * N_JOINTS))
         full[:, :p.shape[1]] = p
