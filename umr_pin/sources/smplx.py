@@ -30,6 +30,11 @@ betas, facing +x, pelvis above the origin, standing on z = 0.
 Security: ``.pkl`` model files are read with a restricted unpickler that builds only numpy arrays,
 scipy sparse matrices and plain containers, and refuses anything else (a pickle can run code).  ``.npz``
 files are read without pickle; a member stored as a pickled object goes through the same unpickler.
+``chumpy.ch.Ch`` arrays (old SMPL-family pickles) are read as inert state without chumpy.
+
+Cost (``scripts/bench_smplx.py``, full-size model, one BLAS thread): about 3 ms CPU per posed frame
+and 1 ms per frame for the grounding pass, so a 10-minute clip at 120 fps spends about 70 s CPU in
+:func:`smplx_surface_motion` before its first frame is posed.
 """
 
 from __future__ import annotations
