@@ -18,7 +18,9 @@ reproduces the reference mode (batch 2).
 Determinism. Weights are initialised under ``torch.random.fork_rng`` with ``manual_seed(seed)``, and
 augmentation draws from a private ``torch.Generator``, so the caller's global random state is
 neither used nor changed. CPU kernels are reproducible bit for bit for a fixed number of threads:
-``num_threads`` (default 2, this project's machine) is set for the call and restored after.
+``num_threads`` (default 1) is set for the call and restored after. On this shared 2-core machine one
+thread is faster than two as soon as other work runs (measured 0.3 s against 1.8 s a step at load 6:
+OpenMP threads spin-wait for a busy core); raise it only on idle cores.
 
 Speed (measured, see ``scripts/bench_correspondence.py``): at N = 4096 on 2 cores a step costs about
 60-80 ms thanks to the exact sparse max-pool backward (:mod:`.network`), a fused AdamW and
@@ -83,7 +85,7 @@ class TrainSettings:
     permute: bool = True
     train_human: bool = False
     seed: int = 0
-    num_threads: int = 2
+    num_threads: int = 1
     sparse_backward: bool = True
 
     def __post_init__(self) -> None:
