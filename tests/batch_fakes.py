@@ -1,0 +1,121 @@
+"""Test doubles for the batch tests: per-clip functions with the ``retarget_clip`` signature.
+
+They read the source with the real readers (:func:`umr_pin.batch.pipeline.load_source`, so a corrupt
+file fails as it would in the real pipeline) and write a small :class:`RetargetResult` whose ``qpos``
+is a function of the source frames.  Test knobs travel in ``settings["fake"]`` (so they also enter the
+settings hash): ``log`` (a file each call appends ``<clip name> <pid> <id(correspondence)>`` to), ``sleep`` (seconds),
+``work`` (CPU-bound iterations), ``crash_on`` (file name whose worker kills itself).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+
+from umr_pin.batch.pipeline import load_source
+from umr_pin.io.result import RetargetResult
+
+JOINTS = ("j1", "j2")
+
+
+def _log(settings: dict, input_path: Path, correspondence) -> None:
+    log = settings.get("fake", {}).get("log")
+    if log:
+        fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            os.write(fd, f"{input_path.name} {os.getpid()} {id(correspondence)}\n".encode())
+        finally:
+            os.close(fd)
+
+
+def _burn(iterations: int) -> float:
+    """CPU-bound work (a fixed number of small matrix products), returns a checksum."""
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((64, 64)) / 8.0
+    acc = np.eye(64)
+    for _ in range(iterations):
+        acc = np.tanh(acc @ a)
+    return float(acc.sum())
+
+
+def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
+    """Read the source, optionally sleep / burn CPU / crash, and write a 2-joint result of the selected frames."""
+    input_path = Path(input_path)
+    knobs = settings.get("fake", {})
+    if knobs.get("crash_on") == input_path.name:
+        os.kill(os.getpid(), signal.SIGKILL)
+    source, n_frames, fmt = load_source(input_path)
+    _log(settings, input_path, correspondence)
+    ids = frames.indices(n_frames, str(input_path))
+    if knobs.get("sleep"):
+        time.sleep(float(knobs["sleep"]))
+    if knobs.get("work"):
+        _burn(int(knobs["work"]))
+    qpos = np.zeros((len(ids), 9))
+    qpos[:, 6] = 1.0
+    qpos[:, 0] = ids
+    qpos[:, 7] = 0.0 if correspondence is None else float(np.asarray(correspondence["marker"]).reshape(-1)[0])
+    qpos[:, 8] = float(settings.get("gain", 1.0))
+    RetargetResult(qpos=qpos, joint_names=JOINTS, fps=30.0, robot_id=str(robot), frame_ids=ids,
+                   source_path=str(input_path), source_format=fmt,
+                   settings_json="{}").save(out_path)
+    return {"frames": len(ids)}
+
+
+def cpu_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
+    """CPU-bound fake for the throughput benchmark: no source reading, ``settings['fake']['work']`` iterations."""
+    _burn(int(settings.get("fake", {}).get("work", 2000)))
+    qpos = np.zeros((4, 9))
+    qpos[:, 6] = 1.0
+    RetargetResult(qpos=qpos, joint_names=JOINTS, fps=30.0, robot_id=str(robot)).save(out_path)
+    return {"frames": 4}
+
+
+def no_output_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
+    """Returns without writing anything (a broken per-clip function)."""
+    return {"frames": 0}
+
+
+def write_bvh_clip(path: Path, n_frames: int = 5) -> Path:
+    """A valid 2-joint BVH of ``n_frames`` frames (1 cm units), used as a source clip."""
+    lines = ["HIERARCHY", "ROOT Hips", "{", "  OFFSET 0 0 0",
+             "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation",
+             "  JOINT Chest", "  {", "    OFFSET 0 10 0", "    CHANNELS 3 Zrotation Xrotation Yrotation",
+             "    End Site", "    {", "      OFFSET 0 10 0", "    }", "  }", "}",
+             "MOTION", f"Frames: {n_frames}", "Frame Time: 0.0333333"]
+    for t in range(n_frames):
+        lines.append(" ".join(str(v) for v in (t, 90, 0, 0, 0, 0, 5 * t, 0, 0)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+TINY_URDF = """<robot name="tiny">
+  <link name="base"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l1"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="l2"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 -0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+def write_tiny_urdf(path: Path) -> Path:
+    """A 2-revolute-joint URDF without meshes (loads in milliseconds), used as the batch robot."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(TINY_URDF)
+    return path
+
+
+def read_log(path: Path) -> list[tuple[str, int, int]]:
+    """(clip file name, pid, id of the correspondence object) of every call logged by :func:`fake_pipeline`."""
+    if not path.is_file():
+        return []
+    rows = [line.split() for line in path.read_text().splitlines()]
+    return [(r[0], int(r[1]), int(r[2])) for r in rows]
