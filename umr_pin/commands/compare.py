@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", default=None, metavar="OUT", help="write the comparison as JSON (atomically)")
     p.add_argument("--plots", default=None, metavar="DIR",
                    help="write PNG plots: joints.png (joints that differ most), metrics.png (bars per metric)")
+    p.add_argument("--check-mjcf", action="store_true",
+                   help="also cross-check forward kinematics of --mjcf (MuJoCo) against the robot model "
+                        "(needs the [mujoco] extra) and report the largest body position difference")
     p.add_argument("--no-self-collision", action="store_true", help="skip the self-penetration metric (faster)")
 
 
@@ -80,6 +83,14 @@ def run(args: argparse.Namespace) -> int:
     result = compare(a, b, robot, ev, source)
     series = result.pop("_series")
     print(format_comparison(result))
+    if args.check_mjcf:
+        from umr_pin.errors import InputError
+        from umr_pin.evaluate.mujoco_check import format_check, mujoco_fk_check
+
+        if not args.mjcf:
+            raise InputError("--check-mjcf needs --mjcf FILE (the MJCF to cross-check)")
+        result["mujoco_check"] = mujoco_fk_check(robot, args.mjcf)
+        print(format_check(result["mujoco_check"]))
     if args.json:
         write_text(args.json, json.dumps(_json_safe(result), indent=2) + "\n")
         log.info("wrote %s", args.json)
