@@ -40,6 +40,8 @@ def test_cached_load_is_fast_and_needs_no_anny(body):
     again = AnnyBody.load(body.phenotype)
     assert time.perf_counter() - t < 1.0
     np.testing.assert_array_equal(again.template, body.template)
+    with pytest.raises(Exception, match="not a bone"):
+        body.bone_index("LeftWing")
 
 
 def test_numpy_skinning_equals_anny(body, rng):
@@ -124,6 +126,17 @@ def test_surface_motion_chunked_equals_whole(body, rng):
     np.testing.assert_allclose(whole, body.pose_local(L, root), atol=1e-12)
     assert motion.provenance["body_model"] == "anny" and motion.segments is not None
     np.testing.assert_allclose(motion.joints([2])[0], body.joint_positions(L[2:3], root[2:3])[0])
+
+
+def test_bad_phenotype_and_bone_names_raise():
+    from umr_pin.errors import InputError
+
+    with pytest.raises(InputError, match="stature"):
+        AnnyBody.load({"stature": 0.5})
+    with pytest.raises(InputError, match="outside"):
+        AnnyBody.load({"height": 1.5})
+    with pytest.raises(InputError, match="outside the Anny range"):
+        AnnyBody.for_height(2.6, cache=False)
 
 
 def test_for_height_fits_the_template(body):

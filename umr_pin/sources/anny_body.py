@@ -46,7 +46,7 @@ import numpy as np
 import scipy.sparse
 
 from umr_pin.errors import InputError
-from umr_pin.io.atomic import save_npz, write_text
+from umr_pin.io.atomic import save_npz, write_text, write_with
 from umr_pin.paths import cache_dir
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.segments import labels_from_skinning
@@ -145,9 +145,8 @@ def _anny_model() -> Iterator[object]:
         model = anny.Anny(rig=RIG, pose_parameterization="local-bone", skinning_method="lbs")
         for f in work.rglob("build_compact_model_data_*.safetensors"):
             dst = keep / f.relative_to(work)
-            if not dst.exists():
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copy2(f, dst)
+            if not dst.exists():  # atomic: a concurrent builder or reader never sees half a file
+                write_with(dst, lambda tmp, src=f: shutil.copy2(src, tmp))
         yield model
     finally:
         anny_paths.set_anny_cache_path(previous)

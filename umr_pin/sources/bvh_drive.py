@@ -217,7 +217,7 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
             body = fit_body_to_legs(_leg_length(bvh_rest), settings.phenotype, body)
     anny_rest = _rest_positions(body)
     alignment = rest_alignment(body, bvh_rest)
-    root_scale = _leg_length(anny_rest) / _leg_length(bvh_rest)
+    root_scale = float(_leg_length(anny_rest) / _leg_length(bvh_rest))
 
     positions, rotations = clip.to_world(None, mpu, up_axis, heading)
     world_rot = {c: rotations[:, j] for c, j in index.items()}
@@ -231,7 +231,7 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     root = root - np.array([root[0, 0], root[0, 1], lowest])
 
     provenance = {"path": str(path), "format": "bvh", "hash": _file_hash(path), "skeleton_family": mapping.family,
-                  "metres_per_unit": mpu, "up_axis": up_axis, "root_scale": root_scale}
+                  "metres_per_unit": float(mpu), "up_axis": up_axis, "root_scale": float(root_scale)}
     logger.info("%s: %s skeleton, %.4g m/unit, up %s, body height %.3f m, root scale %.3f", path,
                 mapping.family, mpu, up_axis, body.height, root_scale)
     return anny_surface_motion(body, L, root, fps=clip.fps, provenance=provenance)
