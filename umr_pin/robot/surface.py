@@ -155,7 +155,11 @@ def _child_points(model: pin.Model) -> dict[int, list[np.ndarray]]:
 
 
 def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> trimesh.Trimesh:
-    """Capsule mesh around segment a-b (a sphere when a == b), the reference tessellation."""
+    """Capsule mesh around segment a-b (a sphere when a == b), the reference tessellation.
+
+    Long side faces are subdivided to edges <= radius: visibility is decided per face (at its
+    centre), so a face running from one bone into its neighbour's capsule must be split.
+    """
     axis = b - a
     length = float(np.linalg.norm(axis))
     if length < 1e-9:
@@ -164,7 +168,9 @@ def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> trimesh.Trimesh:
         return mesh
     T = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], axis / length)
     T[:3, 3] = 0.5 * (a + b)
-    return trimesh.creation.capsule(height=length, radius=radius, count=[24, 16], transform=T)
+    mesh = trimesh.creation.capsule(height=length, radius=radius, count=[24, 16], transform=T)
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=radius)
+    return trimesh.Trimesh(vertices=v, faces=f, process=False)
 
 
 def link_geometry(robot, q: np.ndarray | None = None) -> LinkGeometry:

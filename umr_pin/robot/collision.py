@@ -1,0 +1,321 @@
+"""Convex collision geometry of a robot, for fast floor and self distance queries (coal via Pinocchio).
+
+Objects
+    One coal object per collision geometry object of each link, chosen by
+    :func:`umr_pin.robot.surface.link_geometry` in the order collision -> visual -> skeleton:
+
+    * meshes (collision BVH meshes, or visual meshes for links without collision geometry, e.g.
+      ``human.urdf``) become their **convex hull** (``BVHModel.buildConvexHull(False, "Qt")``),
+      expressed in the joint frame;
+    * primitives (sphere, capsule, cylinder, box) and coal ``Convex`` shapes are kept as they are;
+    * skeleton-fallback links (``simple_humanoid``) get coal capsules along their bones.
+
+    The hull of a mesh contains the mesh, so a hull distance is a lower bound of the mesh distance
+    (the floor distance is exact: the lowest point of a mesh is a hull vertex).  The error on G1 is
+    measured in ``scripts/bench_robot.py``.
+
+Pairs checked for self-collision (SRDF-style "disable collisions")
+    all pairs of objects on different joints, except
+
+    * *adjacent* links: a joint and its nearest ancestor that carries geometry (parent-child in the
+      kinematic tree, skipping geometry-less intermediate joints such as stacked hip joints); two
+      objects on the same joint (URDF links sharing a joint through fixed joints) are never paired;
+    * the link pairs of ``spec.collision_exclude`` (``[self_collision] exclude`` in the registry);
+    * pairs already in contact or overlapping (signed distance <= 0) at the reference pose
+      (``robot.tpose``): the "never collide"/"default" pairs of an SRDF generator.
+
+Distances are signed (coal GJK/EPA): positive separation, negative penetration depth.  The normal
+of a pair points from object a to object b.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.errors import ConfigError
+from umr_pin.robot.surface import LinkPart, link_geometry
+
+log = logging.getLogger(__name__)
+
+#: Default bounding-sphere gap (m) under which a self pair is evaluated.
+SELF_THRESHOLD = 0.1
+#: Pairs closer than this (m) at the reference pose are treated as "never collide".
+REFERENCE_CONTACT_MARGIN = 0.0
+
+
+class FloorDistances(NamedTuple):
+    """Signed distances of every collision object to the floor plane ``z = floor_z``.
+
+    Attributes:
+        phi: (n,) metres, positive above the floor, negative when the object goes through it.
+        points: (n, 3) world witness point on each object (its lowest point).
+        joint_ids: (n,) Pinocchio joint id of each object.
+    """
+
+    phi: np.ndarray
+    points: np.ndarray
+    joint_ids: np.ndarray
+
+
+class SelfDistances(NamedTuple):
+    """Signed distances of the self pairs whose bounding spheres are within the threshold.
+
+    Attributes:
+        pairs: (m, 2) object indices (a, b) into :attr:`CollisionSet.objects`.
+        phi: (m,) metres, negative when the pair overlaps (penetration depth).
+        pa, pb: (m, 3) world witness points on a and on b.
+        normal: (m, 3) unit vector from a to b (``pb - pa = phi * normal`` when separated).
+        joint_ids: (m, 2) Pinocchio joint ids of a and b.
+    """
+
+    pairs: np.ndarray
+    phi: np.ndarray
+    pa: np.ndarray
+    pb: np.ndarray
+    normal: np.ndarray
+    joint_ids: np.ndarray
+
+
+@dataclass(frozen=True)
+class CollisionObject:
+    """One convex object fixed to a joint.
+
+    Attributes:
+        name: unique name (source geometry name, or ``<link>_bone<k>``).
+        joint_id: Pinocchio joint id.
+        link_name: the URDF link it belongs to.
+        kind: ``"hull"``, ``"primitive"`` or ``"skeleton"``.
+        source: ``"collision"``, ``"visual"`` or ``"skeleton"``.
+        center, radius: bounding sphere in the joint frame (m).
+    """
+
+    name: str
+    joint_id: int
+    link_name: str
+    kind: str
+    source: str
+    center: np.ndarray
+    radius: float
+
+
+def _hull(vertices: np.ndarray) -> coal.ConvexBase:
+    """Convex hull (qhull "Qt") of mesh vertices (n, 3) through a coal BVH model."""
+    bvh = coal.BVHModelOBBRSS()
+    bvh.beginModel(0, len(vertices))
+    bvh.addVertices(np.asarray(vertices, dtype=float))
+    bvh.endModel()
+    bvh.buildConvexHull(False, "Qt")
+    return bvh.convex
+
+
+def _shape_of(part: LinkPart, robot) -> tuple[object, pin.SE3, str]:
+    """(coal shape, placement in the joint frame, kind) for one link part."""
+    if part.source == "skeleton":
+        a, b, r = part.segment
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        if length < 1e-9:
+            return coal.Sphere(r), pin.SE3(np.eye(3), a), "skeleton"
+        z = axis / length
+        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(z, x), z])
+        return coal.Capsule(r, 0.5 * length), pin.SE3(R, 0.5 * (a + b)), "skeleton"
+    gm = robot.collision_model if part.source == "collision" else robot.visual_model
+    g = gm.geometryObjects[part.geometry_index]
+    shape = g.geometry
+    if isinstance(shape, coal.ShapeBase):  # primitives and coal Convex shapes stay as they are
+        return shape.clone(), pin.SE3(g.placement), "primitive"
+    return _hull(np.asarray(part.mesh.vertices)), pin.SE3.Identity(), "hull"
+
+
+class CollisionSet:
+    """Convex objects of a robot and the floor, with floor and self signed-distance queries.
+
+    Args:
+        robot: a :class:`~umr_pin.robot.model.RobotModel`.
+        q_reference: (nq,) pose whose contacts define the "never collide" pairs (default ``robot.tpose``).
+
+    Attributes:
+        objects: list of :class:`CollisionObject` (index = object id).
+        pairs: (m, 2) object pairs checked for self-collision.
+        excluded: ``{(a, b): reason}`` for every pair not checked (``"adjacent"``, ``"config"``,
+            ``"reference contact"``); same-joint pairs are not listed.
+    """
+
+    def __init__(self, robot, q_reference: np.ndarray | None = None):
+        self.robot = robot
+        model = robot.model
+        geo = link_geometry(robot, q_reference)
+        parts = geo.parts(("collision", "visual"))
+        self.geometry_model = pin.GeometryModel()
+        self.objects: list[CollisionObject] = []
+        for jid in sorted(parts):
+            for k, part in enumerate(parts[jid]):
+                shape, placement, kind = _shape_of(part, robot)
+                if part.source == "skeleton":
+                    name = f"{part.link_name}_bone{k}"
+                else:
+                    gm = robot.collision_model if part.source == "collision" else robot.visual_model
+                    name = f"{part.source}:{gm.geometryObjects[part.geometry_index].name}"
+                shape.computeLocalAABB()
+                center = placement.act(np.asarray(shape.aabb_center, dtype=float))
+                frame = model.getFrameId(part.link_name) if model.existFrame(part.link_name) else 0
+                go = pin.GeometryObject(name, jid, frame, placement, shape)
+                self.geometry_model.addGeometryObject(go)
+                self.objects.append(CollisionObject(name, jid, part.link_name, kind, part.source, center,
+                                                    float(shape.aabb_radius)))
+        n = len(self.objects)
+        self.n_objects = n
+        self.joint_ids = np.array([o.joint_id for o in self.objects], dtype=np.int64)
+        self._centers = np.array([o.center for o in self.objects]).reshape(n, 3)
+        self._radii = np.array([o.radius for o in self.objects])
+        # floor: the half-space z <= 0 fixed to the universe; distances for other heights are shifted
+        floor = pin.GeometryObject("floor", 0, 0, pin.SE3.Identity(), coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0))
+        self._floor = self.geometry_model.addGeometryObject(floor)
+        for i in range(n):
+            self.geometry_model.addCollisionPair(pin.CollisionPair(i, self._floor))
+        self.excluded: dict[tuple[int, int], str] = {}
+        candidates = self._candidate_pairs(parts)
+        self._pair_offset = n
+        for a, b in candidates:
+            self.geometry_model.addCollisionPair(pin.CollisionPair(int(a), int(b)))
+        self.geometry_data = pin.GeometryData(self.geometry_model)
+        for req in self.geometry_data.distanceRequests:
+            req.enable_signed_distance = True
+            req.enable_nearest_points = True
+        self._pin_data = model.createData()
+        keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
+        self.pairs = candidates[keep].reshape(-1, 2)
+        self._pair_index = self._pair_offset + np.flatnonzero(keep)
+        # self pairs are evaluated in C++ by pin.computeDistances over the active pairs only; the
+        # active set follows the bounding-sphere filter and is toggled incrementally between calls
+        self.geometry_data.deactivateAllCollisionPairs()
+        self._active = np.zeros(len(self.pairs), dtype=bool)
+        # references into geometry_data.distanceResults (they follow every recomputation); indexing
+        # the std::vector from Python costs more than the distance itself
+        self._results = list(self.geometry_data.distanceResults)
+        log.info("%s collision set: %d objects (%d hulls), %d self pairs checked, %d excluded",
+                 robot.id, n, sum(o.kind == "hull" for o in self.objects), len(self.pairs), len(self.excluded))
+
+    # ------------------------------------------------------------------------------------------ pairs
+    def _candidate_pairs(self, parts) -> np.ndarray:
+        model = self.robot.model
+        with_geometry = set(parts)
+
+        def geometric_parent(j: int) -> int:
+            p = int(model.parents[j])
+            while p > 0 and p not in with_geometry:
+                p = int(model.parents[p])
+            return p
+
+        adjacent = {frozenset((j, geometric_parent(j))) for j in with_geometry}
+        config = set()
+        for la, lb in self.robot.spec.collision_exclude:
+            ids = []
+            for name in (la, lb):
+                if not model.existFrame(name):
+                    raise ConfigError(f"{self.robot.spec.config_path or self.robot.spec.description}: "
+                                      f"self_collision.exclude names '{name}', which is not a link of the model")
+                ids.append(int(model.frames[model.getFrameId(name)].parentJoint))
+            config.add(frozenset(ids))
+        out = []
+        for a in range(self.n_objects):
+            for b in range(a + 1, self.n_objects):
+                ja, jb = self.joint_ids[a], self.joint_ids[b]
+                if ja == jb:
+                    continue
+                key = frozenset((int(ja), int(jb)))
+                if key in adjacent:
+                    self.excluded[(a, b)] = "adjacent"
+                elif key in config:
+                    self.excluded[(a, b)] = "config"
+                else:
+                    out.append((a, b))
+        return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+    def _reference_filter(self, candidates: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Mask of candidate pairs kept: those separated by more than the margin at ``q``."""
+        pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
+                                     np.asarray(q, dtype=float))
+        keep = np.ones(len(candidates), dtype=bool)
+        for k, (a, b) in enumerate(candidates):
+            d = pin.computeDistance(self.geometry_model, self.geometry_data, self._pair_offset + k).min_distance
+            if d <= REFERENCE_CONTACT_MARGIN:
+                keep[k] = False
+                self.excluded[(int(a), int(b))] = "reference contact"
+        return keep
+
+    # ---------------------------------------------------------------------------------------- queries
+    def update(self, q: np.ndarray) -> None:
+        """Place every object at configuration ``q`` (nq,) (forward kinematics included)."""
+        pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
+                                     np.asarray(q, dtype=float))
+
+    def floor_distances(self, q: np.ndarray, floor_z: float = 0.0, update: bool = True) -> FloorDistances:
+        """Signed distance of every object to the horizontal floor ``z = floor_z`` at ``q``.
+
+        ``phi_k = min_{x in object k} x_z - floor_z`` (coal against a half-space), witness = the
+        object's lowest point.  Pass ``update=False`` after :meth:`update` with the same ``q``.
+        """
+        if update:
+            self.update(q)
+        gm, gd, results = self.geometry_model, self.geometry_data, self._results
+        n = self.n_objects
+        phi = np.empty(n)
+        pts = np.empty((n, 3))
+        for k in range(n):
+            pin.computeDistance(gm, gd, k)
+            res = results[k]
+            phi[k] = res.min_distance
+            pts[k] = res.getNearestPoint1()
+        return FloorDistances(phi - floor_z, pts, self.joint_ids.copy())
+
+    def self_distances(self, q: np.ndarray, threshold: float = SELF_THRESHOLD, update: bool = True) -> SelfDistances:
+        """Signed distances of the checked pairs whose bounding spheres are within ``threshold`` (m) at ``q``."""
+        if update:
+            self.update(q)
+        H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
+        c = np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3]
+        a, b = self.pairs[:, 0], self.pairs[:, 1]
+        gap = np.linalg.norm(c[a] - c[b], axis=1) - self._radii[a] - self._radii[b]
+        want = gap < threshold
+        gm, gd = self.geometry_model, self.geometry_data
+        for k in np.flatnonzero(want != self._active):
+            if want[k]:
+                gd.activateCollisionPair(int(self._pair_index[k]))
+            else:
+                gd.deactivateCollisionPair(int(self._pair_index[k]))
+        self._active = want
+        sel = np.flatnonzero(want)
+        pin.computeDistances(gm, gd)
+        m = len(sel)
+        phi = np.empty(m)
+        pa = np.empty((m, 3))
+        pb = np.empty((m, 3))
+        nrm = np.empty((m, 3))
+        results = self._results
+        for i, k in enumerate(self._pair_index[sel].tolist()):
+            res = results[k]
+            phi[i] = res.min_distance
+            pa[i] = res.getNearestPoint1()
+            pb[i] = res.getNearestPoint2()
+        # coal: pb - pa = phi * normal (normal from a to b); read the normal only where phi ~ 0
+        touching = np.abs(phi) < 1e-9
+        nrm[~touching] = (pb[~touching] - pa[~touching]) / phi[~touching, None]
+        for i in np.flatnonzero(touching):
+            nrm[i] = results[int(self._pair_index[sel[i]])].normal
+        pairs = self.pairs[sel]
+        return SelfDistances(pairs, phi, pa, pb, nrm, self.joint_ids[pairs].reshape(-1, 2))
+
+    def __repr__(self) -> str:
+        return f"CollisionSet({self.robot.id!r}, objects={self.n_objects}, pairs={len(self.pairs)})"
+
+
+__all__ = ["CollisionSet", "CollisionObject", "FloorDistances", "SelfDistances"]
