@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from umr_pin.sources import bvh as bvh_io
 from umr_pin.sources import segments
 from umr_pin.sources.anny_body import AnnyBody
-from umr_pin.sources.bvh_drive import (DIRECTION_CHILD, _leg_length, _smallest_rotation, bvh_surface_motion,
+from umr_pin.errors import InputError
+from umr_pin.sources.bvh_drive import (DIRECTION_CHILD, BvhDriveSettings, _leg_length, _smallest_rotation, bvh_surface_motion,
                                        drive_arrays, rest_alignment)
 from umr_pin.sources.skeleton_map import map_skeleton
 
@@ -81,8 +82,7 @@ def test_cmu_metadata_and_frame(cmu):
     np.testing.assert_allclose(j0[0, :2], 0.0, atol=1e-9)
 
 
-def test_cmu_bone_directions_follow_the_skeleton(cmu):
-    motion, clip, mapping, positions, _, _ = cmu
+def _check_directions(motion, clip, mapping, positions):
     names = motion.joint_names
     frames = np.array([0, 300, 650, 993])
     J = motion.joints(frames)
@@ -97,6 +97,21 @@ def test_cmu_bone_directions_follow_the_skeleton(cmu):
         assert cos.min() > 0.999, bone
         checked += 1
     assert checked >= 18
+
+
+def test_cmu_bone_directions_follow_the_skeleton(cmu):
+    motion, clip, mapping, positions, _, _ = cmu
+    _check_directions(motion, clip, mapping, positions)
+
+
+def test_rest_frame_alignment_also_follows(cmu, shared_data, body):
+    _, clip, mapping, positions, _, _ = cmu
+    path = shared_data / "bvh" / "cmu_131_01.bvh"
+    motion = bvh_surface_motion(path, settings=BvhDriveSettings(rest_frame=200), body=body)
+    assert motion.provenance["rest_frame"] == 200
+    _check_directions(motion, clip, mapping, positions)
+    with pytest.raises(InputError, match="rest_frame"):
+        bvh_surface_motion(path, settings=BvhDriveSettings(rest_frame=5000), body=body)
 
 
 def test_cmu_body_fits_the_legs_and_keeps_foot_contacts(cmu):

@@ -16,7 +16,8 @@ Steps
        BVH rest pose (bones without a usable direction inherit their parent's ``S``).
     4. Transfer rotations: a mapped bone's world rotation change from the T-pose is the BVH bone's
        world rotation change from its rest, composed with the alignment:
-       ``dR_b(t) = W_b(t) @ W_b_rest^T @ Q_b`` (world frame; BVH rest world rotations are I).  Unmapped
+       ``dR_b(t) = W_b(t) @ W_b_rest^T @ Q_b`` (world frame; BVH rest world rotations are I, or
+       ``W_b(k)`` when a reference frame ``k`` is chosen, ``BvhDriveSettings.rest_frame``).  Unmapped
        bones follow their parent.  Local rotations follow as ``L_b = dR_parent^T dR_b``.
     5. Root: the Anny Hips head follows the BVH hips, scaled by the leg-length ratio (Anny / BVH)
        so the feet move as far as the skeleton's do; the clip is then put on the floor from its
@@ -67,11 +68,14 @@ class BvhDriveSettings:
         fit_height: fit Anny's height phenotype to the skeleton (else the default body).
         phenotype: other phenotype values (gender, muscle ...), default 0.5 each.
         floor_sample_fps: frames per second sampled when searching the clip's lowest surface point.
+        rest_frame: align Anny's T-pose with this frame of the clip instead of the file's rest pose
+            (every channel zero); for files whose rest pose is not a usable standing pose.
     """
 
     fit_height: bool = True
     phenotype: Mapping[str, float] | None = None
     floor_sample_fps: float = FLOOR_SAMPLE_FPS
+    rest_frame: int | None = None
 
 
 def _smallest_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -209,7 +213,15 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     heading = bvh_io.heading_alignment(clip, mapping, up_axis)
     index = {c: clip.index(s) for c, s in mapping.canonical_to_source.items()}
 
-    rest_p = clip.rest_world_positions(mpu, up_axis, heading)
+    positions, rotations = clip.to_world(None, mpu, up_axis, heading)
+    k = settings.rest_frame
+    if k is None:
+        rest_p = clip.rest_world_positions(mpu, up_axis, heading)
+    elif 0 <= k < clip.n_frames:
+        rest_p = positions[k]
+        rotations = rotations @ np.swapaxes(rotations[k], -1, -2)[None]  # W(t) W(k)^T: change from frame k
+    else:
+        raise InputError(f"{path}: rest_frame {k} is outside the clip's frames 0..{clip.n_frames - 1}")
     bvh_rest = {c: rest_p[j] for c, j in index.items()}
     if body is None:
         body = AnnyBody.load(settings.phenotype)
@@ -219,7 +231,6 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     alignment = rest_alignment(body, bvh_rest)
     root_scale = float(_leg_length(anny_rest) / _leg_length(bvh_rest))
 
-    positions, rotations = clip.to_world(None, mpu, up_axis, heading)
     world_rot = {c: rotations[:, j] for c, j in index.items()}
     L, root = drive_arrays(body, world_rot, positions[:, index["Hips"]], alignment, root_scale)
 
@@ -231,7 +242,7 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     root = root - np.array([root[0, 0], root[0, 1], lowest])
 
     provenance = {"path": str(path), "format": "bvh", "hash": _file_hash(path), "skeleton_family": mapping.family,
-                  "metres_per_unit": float(mpu), "up_axis": up_axis, "root_scale": float(root_scale)}
+                  "metres_per_unit": float(mpu), "up_axis": up_axis, "rest_frame": k, "root_scale": float(root_scale)}
     logger.info("%s: %s skeleton, %.4g m/unit, up %s, body height %.3f m, root scale %.3f", path,
                 mapping.family, mpu, up_axis, body.height, root_scale)
     return anny_surface_motion(body, L, root, fps=clip.fps, provenance=provenance)
