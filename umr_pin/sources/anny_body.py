@@ -38,6 +38,7 @@ import logging
 import os
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Mapping
@@ -115,6 +116,20 @@ def _cache_key(version: str, phenotype: Mapping[str, float]) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+#: A build directory older than this (seconds) belongs to a killed process and is removed.
+STALE_BUILD_AGE = 2 * 3600.0
+
+
+def _remove_stale_builds() -> None:
+    """Delete ``anny-build-*`` directories left by killed processes (each can hold 0.8 GB)."""
+    now = time.time()
+    for d in _body_dir().glob("anny-build-*"):
+        with contextlib.suppress(OSError):
+            if now - d.stat().st_mtime > STALE_BUILD_AGE:
+                logger.info("removing the stale Anny build directory %s", d)
+                shutil.rmtree(d, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def _anny_model() -> Iterator[object]:
     """An ``anny.Anny`` cmu_mb model whose one-time build leaves only its compact data behind.
@@ -129,6 +144,7 @@ def _anny_model() -> Iterator[object]:
 
     keep = _body_dir() / "anny-data"
     keep.mkdir(parents=True, exist_ok=True)
+    _remove_stale_builds()
     previous = anny_paths.get_anny_cache_path()
     work = Path(tempfile.mkdtemp(prefix="anny-build-", dir=_body_dir()))
     try:
