@@ -1,0 +1,101 @@
+"""Headless renders: image sizes, the robot inside the frame, GIF frame counts, plots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from umr_pin.robot.model import RobotModel
+from umr_pin.sources.motion import SurfaceMotion
+from umr_pin.viz.plots import plot_report_series
+from umr_pin.viz.render import Camera, contact_sheet, decimate_faces, render_gif, render_robot, robot_render_mesh
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return RobotModel.load("g1")
+
+
+@pytest.fixture(scope="module")
+def rmesh(g1):
+    return robot_render_mesh(g1)
+
+
+def _ink(path) -> np.ndarray:
+    """(H, W) bool: coloured pixels (robot blue-grey, source tan); background, floor line and text are grey."""
+    img = np.asarray(Image.open(path).convert("RGB"), dtype=int)
+    return (img.max(axis=2) - img.min(axis=2)) > 12
+
+
+def test_render_robot_size_and_robot_in_the_middle(g1, rmesh, tmp_path):
+    q = g1.set_root_on_floor(g1.neutral())
+    path = render_robot(g1, q, tmp_path / "pose.png", size=(320, 400), rmesh=rmesh)
+    ink = _ink(path)
+    assert ink.shape == (400, 320)
+    rows, cols = np.nonzero(ink)
+    # the robot fills the middle: a tall blob centred horizontally, not touching the side edges
+    assert 0.35 * 320 < cols.mean() < 0.65 * 320
+    span = rows.max() - rows.min()  # the view spans 1.2 robot heights over the narrower side (320 px)
+    assert 0.75 * 320 / 1.2 < span < 320 / 1.2 + 2
+    assert ink[:, :10].sum() == 0 and ink[:, -10:].sum() == 0
+    assert ink[150:250, 130:190].mean() > 0.5  # the torso
+
+
+def test_view_follows_the_root_and_the_back_view_mirrors_the_front(g1, rmesh, tmp_path):
+    q = g1.set_root_on_floor(g1.neutral())
+    q[7 + g1.joint_index("left_shoulder_roll_joint")] = 1.5  # left arm out: the pose is not symmetric
+    render = lambda q_, name, az: _ink(render_robot(g1, q_, tmp_path / name, size=(200, 200), rmesh=rmesh,  # noqa: E731
+                                                    camera=Camera(az, 0)))
+    front = render(q, "front.png", 0)
+    q2 = q.copy()
+    q2[1] += 2.0
+    assert (front != render(q2, "moved.png", 0)).mean() < 0.01  # the view follows the root
+    back = render(q, "back.png", 180)
+    assert (back != np.fliplr(front)).mean() < 0.02  # orthographic: the back silhouette is the mirrored front
+    assert (back != front).mean() > 0.01
+    cols = np.nonzero(front)[1]
+    assert cols.max() - 100 > 100 - cols.min() + 15  # the raised left arm reaches out on screen right
+
+
+def test_contact_sheet_has_a_robot_row_and_a_source_row(g1, tmp_path):
+    T = 8
+    qs = np.repeat(g1.set_root_on_floor(g1.neutral())[None], T, axis=0)
+    box = np.array([[x, y, z] for x in (-0.15, 0.15) for y in (-0.2, 0.2) for z in (0.0, 1.7)])
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    src = SurfaceMotion(box, faces, None, 30.0, T, lambda ids: np.repeat(box[None], len(ids), axis=0))
+    path = contact_sheet(g1, qs, tmp_path / "sheet.png", frames=[0, 4, 7], source=src, panel=120)
+    ink = _ink(path)
+    assert ink.shape == (240, 360)
+    for k in range(3):
+        assert ink[10:110, k * 120 + 20:(k + 1) * 120 - 20].mean() > 0.05  # robot panel
+        assert ink[130:230, k * 120 + 20:(k + 1) * 120 - 20].mean() > 0.1  # source panel
+
+
+def test_gif_has_one_frame_per_stride_and_its_size(g1, tmp_path):
+    T = 9
+    qs = np.repeat(g1.set_root_on_floor(g1.neutral())[None], T, axis=0)
+    qs[:, 7 + g1.joint_index("left_shoulder_roll_joint")] = np.linspace(0, 1.5, T)
+    path = render_gif(g1, qs, tmp_path / "clip.gif", fps=30.0, stride=3, size=120)
+    img = Image.open(path)
+    assert img.n_frames == 3 and img.size == (120, 120)
+    frames = []
+    for k in range(3):
+        img.seek(k)
+        frames.append(np.asarray(img.convert("L"), dtype=int))
+    assert np.abs(frames[0] - frames[2]).mean() > 0.5  # the arm moved
+
+
+def test_decimated_faces_are_a_subset():
+    faces = np.arange(3000).reshape(1000, 3)
+    sub = decimate_faces(faces, 100)
+    assert len(sub) == 100 and set(map(tuple, sub)) <= set(map(tuple, faces))
+    assert decimate_faces(faces, 5000) is faces
+
+
+def test_metric_series_plot(tmp_path):
+    series = {"lowest_height": np.linspace(0, 0.1, 30), "max_joint_speed": np.ones(30)}
+    path = plot_report_series(series, 30.0, tmp_path / "series.png", title="clip")
+    img = Image.open(path)
+    assert img.size[0] == 800 and img.size[1] == int(round((1.6 * 2 + 0.6) * 100))

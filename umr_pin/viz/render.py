@@ -1,0 +1,233 @@
+"""Headless renders with matplotlib's Agg backend: a robot pose, contact sheets and GIFs.
+
+Meshes are decimated before drawing: each geometry of the robot is replaced by the convex hull of
+at most ``points_per_geometry`` of its hull vertices (hand-written: trimesh's quadric decimation
+needs ``fast_simplification``, which umr-pin does not depend on, and hulls of links look right at
+thumbnail size); a source surface keeps a random subset of at most ``max_faces`` triangles.  Each
+frame is then drawn as flat-shaded 2-D polygons in an orthographic camera, far faces first
+(painter's algorithm), which takes ~0.1-0.3 s per frame instead of several seconds for mplot3d.
+
+Camera: it sits in direction ``d = (cos e cos a, cos e sin a, sin e)`` from the subject (azimuth
+``a`` about +z from +x, elevation ``e``); screen right ``r = (-sin a, cos a, 0)``, screen up
+``u = d x r``, depth ``d . p`` (larger is nearer).  ``a = 0`` looks at the robot's front.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull, QhullError
+
+from umr_pin.io.atomic import write_with
+from umr_pin.robot.meshes import geometry_mesh
+from umr_pin.viz.plots import figure, save_figure
+
+ROBOT_COLOR = np.array([0.62, 0.68, 0.78])
+SOURCE_COLOR = np.array([0.85, 0.68, 0.55])
+BACKGROUND = "white"
+#: Light direction (towards the light), world frame.
+LIGHT = np.array([0.4, 0.3, 0.85]) / np.linalg.norm([0.4, 0.3, 0.85])
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Orthographic camera: ``azimuth`` / ``elevation`` in degrees (see the module docstring)."""
+
+    azimuth: float = 30.0
+    elevation: float = 12.0
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(right, up, toward-camera) unit vectors (3,)."""
+        a, e = np.radians(self.azimuth), np.radians(self.elevation)
+        d = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        r = np.array([-np.sin(a), np.cos(a), 0.0])
+        return r, np.cross(d, r), d
+
+
+@dataclass(frozen=True)
+class RobotRenderMesh:
+    """Decimated robot triangles in joint frames: ``local`` (V, 3), ``faces`` (F, 3), ``joint`` (V,)."""
+
+    local: np.ndarray
+    faces: np.ndarray
+    joint: np.ndarray
+
+    def triangles(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """(F, 3, 3) world triangles at ``q``."""
+        pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
+        R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])
+        t = np.stack([data.oMi[j].translation for j in range(model.njoints)])
+        world = np.einsum("vij,vj->vi", R[self.joint], self.local) + t[self.joint]
+        return world[self.faces]
+
+
+def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> RobotRenderMesh:
+    """Hulls of at most ``points_per_geometry`` hull vertices per geometry object (visual, else collision)."""
+    rng = np.random.default_rng(seed)
+    local, faces, joint, offset = [], [], [], 0
+    for gm in (robot.visual_model, robot.collision_model):
+        for g in gm.geometryObjects:
+            mesh = geometry_mesh(g)
+            if mesh is None:
+                continue
+            v = np.unique(np.asarray(mesh.vertices, dtype=float), axis=0)
+            try:
+                v = v[ConvexHull(v).vertices]
+                if len(v) > points_per_geometry:
+                    v = v[rng.choice(len(v), points_per_geometry, replace=False)]
+                hull = ConvexHull(v)
+            except (QhullError, ValueError):
+                continue
+            local.append(v)
+            faces.append(hull.simplices + offset)
+            joint.append(np.full(len(v), g.parentJoint, dtype=np.int64))
+            offset += len(v)
+        if local:
+            break
+    if not local:
+        return RobotRenderMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64))
+    return RobotRenderMesh(np.concatenate(local), np.concatenate(faces), np.concatenate(joint))
+
+
+def decimate_faces(faces: np.ndarray, max_faces: int = 4000, seed: int = 0) -> np.ndarray:
+    """A random subset of at most ``max_faces`` rows of ``faces`` (F, 3)."""
+    faces = np.asarray(faces)
+    if len(faces) <= max_faces:
+        return faces
+    return faces[np.sort(np.random.default_rng(seed).choice(len(faces), max_faces, replace=False))]
+
+
+def draw_triangles(ax, tris: np.ndarray, camera: Camera, color: np.ndarray, centre: np.ndarray | None = None,
+                   half_size: float | None = None, floor_z: float | None = 0.0) -> None:
+    """Draw world triangles (F, 3, 3) flat-shaded on a 2-D matplotlib ``ax``, far first.
+
+    The view is centred on ``centre`` (3,) (default: the triangles' bounding-box centre) with
+    ``half_size`` metres either side (default: fits the triangles).
+    """
+    from matplotlib.collections import PolyCollection
+
+    r, u, d = camera.axes()
+    tris = np.asarray(tris, dtype=float)
+    if centre is None:
+        centre = 0.5 * (tris.reshape(-1, 3).min(axis=0) + tris.reshape(-1, 3).max(axis=0)) if len(tris) else np.zeros(3)
+    cx, cy = float(centre @ r), float(centre @ u)
+    if half_size is None:
+        pts = tris.reshape(-1, 3)
+        half_size = 0.55 * max(np.ptp(pts @ r), np.ptp(pts @ u), 1e-3) if len(pts) else 1.0
+    if floor_z is not None:  # the floor below the view centre (the horizon of the floor plane there)
+        ax.axhline(float(np.array([centre[0], centre[1], floor_z]) @ u), color="0.75", lw=0.8, zorder=0)
+    if len(tris):
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        shade = 0.35 + 0.65 * np.abs(n @ LIGHT)  # two-sided: hull and soup orientation may vary
+        depth = (tris.mean(axis=1) @ d)
+        order = np.argsort(depth)
+        xy = np.stack([tris @ r, tris @ u], axis=-1)[order]
+        colors = np.clip(shade[order, None] * color[None], 0, 1)
+        ax.add_collection(PolyCollection(xy, facecolors=colors, edgecolors=colors, linewidths=0.2))
+    ax.set_xlim(cx - half_size, cx + half_size)
+    ax.set_ylim(cy - half_size, cy + half_size)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+
+
+def _robot_view(robot, rmesh: RobotRenderMesh, q: np.ndarray, data: pin.Data) -> tuple[np.ndarray, np.ndarray, float]:
+    tris = rmesh.triangles(robot.model, data, q)
+    centre = np.array([q[0], q[1], 0.5 * robot.height])
+    return tris, centre, 0.6 * robot.height
+
+
+def render_robot(robot, q: np.ndarray, path: str | Path, size: tuple[int, int] = (480, 480),
+                 camera: Camera = Camera(), rmesh: RobotRenderMesh | None = None, title: str = "") -> Path:
+    """PNG of the robot at configuration ``q`` (nq,), ``size`` pixels (width, height)."""
+    rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
+    fig = figure(size[0] / 100.0, size[1] / 100.0)
+    ax = fig.add_axes((0, 0, 1, 1))
+    tris, centre, half = _robot_view(robot, rmesh, q, robot.model.createData())
+    draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+    if title:
+        ax.set_title(title, fontsize=8, y=0.95)
+    return save_figure(fig, path)
+
+
+def _source_view(source, frame: int, faces: np.ndarray, scale: float):
+    v = source.vertices([frame])[0] * scale
+    c = v.mean(axis=0)
+    zmax = float(v[:, 2].max())
+    return v[faces], np.array([c[0], c[1], 0.5 * zmax]), 0.6 * max(zmax, 1e-3)
+
+
+def _draw_frame(fig, robot, rmesh, q, data, camera, source=None, source_frame=None, source_faces=None,
+                source_scale=1.0, label=""):
+    cols = 2 if source is not None else 1
+    ax = fig.add_axes((0, 0, 1.0 / cols, 1))
+    tris, centre, half = _robot_view(robot, rmesh, q, data)
+    draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+    if label:
+        ax.text(0.03, 0.97, label, transform=ax.transAxes, fontsize=8, va="top")
+    if source is not None:
+        ax2 = fig.add_axes((0.5, 0, 0.5, 1))
+        stris, scentre, shalf = _source_view(source, source_frame, source_faces, source_scale)
+        draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
+
+
+def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int] | None = None, source=None,
+                  source_ids: np.ndarray | None = None, n_frames: int = 6, panel: int = 240,
+                  camera: Camera = Camera(), fps: float | None = None) -> Path:
+    """PNG grid: one column per chosen frame, the robot on top and (when given) the source below.
+
+    Args:
+        qs: (T, nq) configurations in model order.
+        frames: robot frame indices to show (default ``n_frames`` evenly spaced).
+        source: optional :class:`SurfaceMotion`; ``source_ids`` (T,) gives its frame per robot frame
+            (default: the same index).
+        panel: pixel size of one square panel.
+    """
+    from matplotlib.collections import PolyCollection  # noqa: F401 (fail early without matplotlib)
+
+    T = len(qs)
+    frames = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int)) if frames is None else np.asarray(frames)
+    rows = 2 if source is not None else 1
+    fig = figure(panel * len(frames) / 100.0, panel * rows / 100.0)
+    rmesh = robot_render_mesh(robot)
+    data = robot.model.createData()
+    sfaces = decimate_faces(source.faces) if source is not None else None
+    ids = np.arange(T) if source_ids is None else np.asarray(source_ids)
+    w, h = 1.0 / len(frames), 1.0 / rows
+    for k, t in enumerate(frames):
+        ax = fig.add_axes((k * w, (rows - 1) * h, w, h))
+        tris, centre, half = _robot_view(robot, rmesh, qs[t], data)
+        draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+        ax.text(0.04, 0.96, f"frame {t}" + (f"  {t / fps:.2f} s" if fps else ""), transform=ax.transAxes,
+                fontsize=7, va="top")
+        if source is not None:
+            ax2 = fig.add_axes((k * w, 0, w, h))
+            stris, scentre, shalf = _source_view(source, int(ids[t]), sfaces, 1.0)
+            draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
+    return save_figure(fig, path)
+
+
+def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None, source_ids: np.ndarray | None = None,
+               stride: int = 1, size: int = 320, camera: Camera = Camera()) -> Path:
+    """Animated GIF of the clip (every ``stride``-th frame), the source beside the robot when given."""
+    from PIL import Image
+
+    rmesh = robot_render_mesh(robot)
+    data = robot.model.createData()
+    sfaces = decimate_faces(source.faces) if source is not None else None
+    ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
+    cols = 2 if source is not None else 1
+    images = []
+    for t in range(0, len(qs), max(1, int(stride))):
+        fig = figure(size * cols / 100.0, size / 100.0)
+        _draw_frame(fig, robot, rmesh, qs[t], data, camera, source, int(ids[t]), sfaces, 1.0, f"{t / fps:.2f} s")
+        fig.canvas.draw()
+        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]).quantize(64))
+    duration = int(round(1000.0 * max(1, int(stride)) / fps))
+    write_with(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                duration=duration, loop=0))
+    return Path(path)
