@@ -123,6 +123,14 @@ class _Solver:
         self.initialised = False
 
     def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
+        """Warm-started solve; a failed warm solve is retried once from a fresh ``init`` (cold)."""
+        warm = self.initialised
+        x, status, ok = self._run(H, g, C, lo, up, lb, ub)
+        if not ok and warm:
+            x, status, ok = self._run(H, g, C, lo, up, lb, ub)
+        return x, status, ok
+
+    def _run(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
         if not self.initialised:
             self.qp.init(H, g, None, None, C, lo, up, lb, ub)
             self.initialised = True
@@ -163,6 +171,7 @@ class StepQP:
                 mask[t.astype(np.int64)] = True
         self.trust_mask = mask
         self._solvers: dict[tuple[int, int], _Solver] = {}
+        self._last_lam = 0.0  # trust-region lambda of the last call: the next call's first guess
 
     # --- assembly -----------------------------------------------------------------------------
     def _solver(self, n: int, n_in: int) -> _Solver:
@@ -214,7 +223,7 @@ class StepQP:
         if res is not None:
             return res
         if not relax[:k].any():
-            log.warning("StepQP: QP failed and no row is relaxable; keeping dq = 0")
+            log.warning("StepQP: QP failed (%d rows, none relaxable); keeping dq = 0", k)
             return StepResult(np.zeros(nv), FLAG_FALLBACK, 0.0, 0, "zero-step", np.zeros(0))
         log.info("StepQP: QP failed; retrying with slack on %d relaxable rows", int(relax[:k].sum()))
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=relax)
@@ -262,20 +271,23 @@ class StepQP:
         if not ok:
             return None
         norm = float(np.linalg.norm(dq[self.trust_mask]))
-        if not np.isfinite(eta) or norm <= eta:
+        eta_ok = eta * (1.0 + 1e-4)  # QP accuracy: a step at the boundary may exceed eta by ~1e-7
+        if not np.isfinite(eta) or norm <= eta_ok:
             return StepResult(dq, 0, 0.0, solves, status, s)
         # bracket lam_lo (step too long) < lambda* < lam_hi (short enough); secant steps on
         # phi(lam) = 1/||dq_T(lam)|| - 1/eta (nearly linear in lam), bisection in log lam otherwise
         lam_lo, lam_hi, best = 0.0, np.inf, None
         pts = [(0.0, 1.0 / norm - 1.0 / eta)]
-        lam = max(float(np.linalg.norm(g[self.trust_mask])) / eta, 1e-8)  # short for an unconstrained QP
+        # first guess: the previous call's lambda (consecutive frames are alike), else ||g_T|| / eta
+        # (short enough for an unconstrained QP)
+        lam = self._last_lam if self._last_lam > 0 else max(float(np.linalg.norm(g[self.trust_mask])) / eta, 1e-8)
         for _ in range(self.settings.trust_steps):
             dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack)
             solves += 1
             if not ok:
                 return None
             n_l = float(np.linalg.norm(dq_l[self.trust_mask]))
-            if n_l <= eta:
+            if n_l <= eta_ok:
                 lam_hi, best = lam, (dq_l, s_l, status_l)
                 if n_l >= (1.0 - tol) * eta:
                     break
@@ -296,11 +308,13 @@ class StepQP:
                 solves += 1
                 if not ok:
                     return None
-                if np.linalg.norm(dq_l[self.trust_mask]) <= eta:
+                if np.linalg.norm(dq_l[self.trust_mask]) <= eta_ok:
                     lam_hi, best = lam, (dq_l, s_l, status_l)
                     break
             if best is None:
                 return None
+        if slack is None:
+            self._last_lam = float(lam_hi)
         return StepResult(best[0], FLAG_TRUST_REGION, float(lam_hi), solves, best[2], best[1])
 
 

@@ -1,0 +1,135 @@
+"""Speed of the Stage II building blocks on the Unitree G1 29-dof (example-robot-data).
+
+Run: ``python scripts/bench_retarget.py`` (prints one line per measurement, milliseconds, best of
+several repeats: the machine is shared).  ``bench()`` returns the numbers as a dict.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Small dense products (J^T J of ~3000 x 35) are slower with threaded OpenBLAS on a shared 2-core
+# machine (0.9 ms vs 0.2 ms, with spikes over 100 ms under load): the solver is meant to run one
+# thread per process (batch = process parallelism), so measure it that way.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import site  # noqa: E402
+import timeit  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+
+from umr_pin.retarget.collision import CollisionChecker
+from umr_pin.retarget.constraints import FloorCollision, FloorPoints, JointLimits, SelfCollision
+from umr_pin.retarget.ground import GroundAnchors, GroundContact
+from umr_pin.retarget.points import BoundPoints
+from umr_pin.retarget.qp import QPSettings, StepQP
+from umr_pin.retarget.self_contact import SelfContactPairs
+from umr_pin.retarget.smoothness import AccelerationSmoothness, VelocitySmoothness
+from umr_pin.retarget.step import FrameSolver
+from umr_pin.retarget.tracking import NormalTracking, PointTracking
+from umr_pin.retarget.blocks import stack_residuals
+
+
+def g1_paths() -> tuple[str, list[str]]:
+    share = Path(site.getsitepackages()[0]) / "cmeel.prefix" / "share"
+    return str(share / "example-robot-data/robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"), [str(share)]
+
+
+def surface_points(model: pin.Model, collision: pin.GeometryModel, n: int, rng: np.random.Generator) -> BoundPoints:
+    """n points on the collision hulls' vertices, in their joint frames (a stand-in for Stage I slots)."""
+    import coal
+
+    joints, pos = [], []
+    for go in collision.geometryObjects:
+        g = go.geometry
+        if isinstance(g, coal.BVHModelBase):
+            g.buildConvexHull(False, "Qt")
+            verts = np.array(g.convex.points())
+        else:
+            verts = rng.normal(size=(20, 3)) * 0.02
+        M = go.placement
+        pos.append(verts @ M.rotation.T + M.translation)
+        joints.append(np.full(len(verts), go.parentJoint))
+    pos, joints = np.concatenate(pos), np.concatenate(joints)
+    pick = rng.choice(len(pos), size=n, replace=len(pos) < n)
+    return BoundPoints(joints[pick], pos[pick], rng.normal(size=(n, 3)))
+
+
+def best_ms(f, number: int = 20, repeat: int = 7) -> float:
+    return min(timeit.repeat(f, number=number, repeat=repeat)) / number * 1e3
+
+
+def bench(seed: int = 0) -> dict[str, float]:
+    rng = np.random.default_rng(seed)
+    urdf, dirs = g1_paths()
+    model, collision, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
+    data = model.createData()
+    lim = JointLimits.from_model(model)
+    q = pin.neutral(model)
+    q[2] = 0.79
+    q[7:] = np.clip(rng.normal(scale=0.2, size=model.nq - 7), lim.lower[7:], lim.upper[7:])
+    out: dict[str, float] = {}
+
+    sel = surface_points(model, collision, 456, rng)          # the selected set I
+    every = surface_points(model, collision, 4096, rng)       # all slots, for the floor rows
+    out["points456_fk_jac"] = best_ms(lambda: sel.evaluate(model, data, q))
+    p500 = surface_points(model, collision, 500, rng)
+    out["points500_fk_jac"] = best_ms(lambda: p500.evaluate(model, data, q))
+    out["points4096_fk_positions"] = best_ms(lambda: (pin.forwardKinematics(model, data, q), every.positions(data)))
+
+    kin = sel.evaluate(model, data, q)
+    idx = np.arange(456)
+    low = np.argsort(kin.positions[:, 2])[:64]
+    pairs = rng.choice(456, size=(256, 2))
+    q_prev = pin.integrate(model, q, rng.normal(scale=0.01, size=model.nv))
+    q_prev2 = pin.integrate(model, q_prev, rng.normal(scale=0.01, size=model.nv))
+    blocks = [PointTracking(sel, idx, kin.positions + 0.01, weights=10.0),
+              NormalTracking(sel, idx, kin.normals, weights=5.0),
+              GroundContact(sel, low, np.zeros(64)),
+              GroundAnchors(sel, low[:32], kin.positions[low[:32]] * [1, 1, 0]),
+              SelfContactPairs(sel, pairs, rng.uniform(0, 0.3, 256)),
+              VelocitySmoothness(q_prev), AccelerationSmoothness(q_prev, q_prev2=q_prev2)]
+
+    def assemble():
+        k = sel.evaluate(model, data, q)
+        r, J = stack_residuals(blocks, model, data, q, k)
+        return r, J, J.T @ J
+
+    out["assembly_fk_blocks_JtJ"] = best_ms(assemble)
+    r, J, _ = assemble()
+    out["residual_rows"] = float(len(r))
+
+    checker = CollisionChecker.build(model, collision)
+    out["collision_floor_and_self_0.1m"] = best_ms(lambda: checker.distances(model, data, q, threshold=0.1))
+    floor_pts = FloorPoints(every)
+    cons = [floor_pts, FloorCollision(checker), SelfCollision(checker)]
+    out["constraint_rows_all"] = best_ms(lambda: [c.rows(model, data, q) for c in cons])
+    rows = [c.rows(model, data, q) for c in cons]
+    out["constraint_rows_count"] = float(sum(len(x) for x in rows))
+    lb, ub = lim.bounds(model, q)
+
+    qp_warm = StepQP(model.nv, settings=QPSettings(trust_radius=np.inf))
+    qp_warm.solve(r, J, lb, ub, rows)
+    out["qp_warm_no_trust"] = best_ms(lambda: qp_warm.solve(r * rng.uniform(0.9, 1.1), J, lb, ub, rows))
+    out["qp_cold_no_trust"] = best_ms(lambda: StepQP(model.nv, settings=QPSettings(trust_radius=np.inf))
+                                      .solve(r, J, lb, ub, rows), number=5)
+    qp_tr = StepQP(model.nv)
+    r_big = r * 30.0
+    qp_tr.solve(r_big, J, lb, ub, rows)
+    out["qp_warm_trust_active"] = best_ms(lambda: qp_tr.solve(r_big, J, lb, ub, rows))
+    out["qp_trust_solves"] = float(qp_tr.solve(r_big, J, lb, ub, rows).solves)
+
+    solver = FrameSolver(model, lim)
+    solver.solve(q, blocks, cons, points=sel)
+    out["frame_1iter_total"] = best_ms(lambda: solver.solve(q, blocks, cons, points=sel), number=5)
+    out["frame_1iter_no_collision"] = best_ms(lambda: solver.solve(q, blocks, [floor_pts], points=sel), number=5)
+    return out
+
+
+if __name__ == "__main__":
+    for k, v in bench().items():
+        unit = "" if k.endswith(("rows", "count", "solves")) else " ms"
+        print(f"{k:34s} {v:9.3f}{unit}")
