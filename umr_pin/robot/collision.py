@@ -135,6 +135,21 @@ def _shape_of(part: LinkPart, robot) -> tuple[object, pin.SE3, str]:
     return _hull(np.asarray(part.mesh.vertices)), pin.SE3.Identity(), "hull"
 
 
+def _config_exclusions(robot) -> set[frozenset]:
+    """Joint-id pairs of ``spec.collision_exclude`` (ConfigError naming an unknown link)."""
+    model = robot.model
+    out = set()
+    for la, lb in robot.spec.collision_exclude:
+        ids = []
+        for name in (la, lb):
+            if not model.existFrame(name):
+                raise ConfigError(f"{robot.spec.config_path or robot.spec.description}: self_collision.exclude "
+                                  f"names '{name}', which is not a link of the model")
+            ids.append(int(model.frames[model.getFrameId(name)].parentJoint))
+        out.add(frozenset(ids))
+    return out
+
+
 class CollisionSet:
     """Convex objects of a robot and the floor, with floor and self signed-distance queries.
 
@@ -152,6 +167,7 @@ class CollisionSet:
     def __init__(self, robot, q_reference: np.ndarray | None = None):
         self.robot = robot
         model = robot.model
+        self._config_exclusions = _config_exclusions(robot)
         geo = link_geometry(robot, q_reference)
         parts = geo.parts(("collision", "visual"))
         self.geometry_model = pin.GeometryModel()
@@ -189,7 +205,6 @@ class CollisionSet:
         self.geometry_data = pin.GeometryData(self.geometry_model)
         for req in self.geometry_data.distanceRequests:
             req.enable_signed_distance = True
-            req.enable_nearest_points = True
         self._pin_data = model.createData()
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
@@ -216,15 +231,7 @@ class CollisionSet:
             return p
 
         adjacent = {frozenset((j, geometric_parent(j))) for j in with_geometry}
-        config = set()
-        for la, lb in self.robot.spec.collision_exclude:
-            ids = []
-            for name in (la, lb):
-                if not model.existFrame(name):
-                    raise ConfigError(f"{self.robot.spec.config_path or self.robot.spec.description}: "
-                                      f"self_collision.exclude names '{name}', which is not a link of the model")
-                ids.append(int(model.frames[model.getFrameId(name)].parentJoint))
-            config.add(frozenset(ids))
+        config = self._config_exclusions
         out = []
         for a in range(self.n_objects):
             for b in range(a + 1, self.n_objects):
