@@ -113,3 +113,40 @@ def test_too_many_rows_are_dropped_not_fatal(rng, caplog):
 def test_settings_validation():
     with pytest.raises(ConfigError, match="damping"):
         QPSettings(damping=-1.0)
+
+
+def test_alternating_row_sets_never_fall_back(g1_urdf):
+    # G1 floor rows, then the same step without rows, repeatedly: a warm start carried over from the
+    # problem with active rows made ProxSuite report the box-only problem as primal infeasible
+    # (reproduced with these seeds); the solver must retry cold instead of returning dq = 0
+    import pinocchio as pin
+
+    from umr_pin.retarget.blocks import stack_residuals
+    from umr_pin.retarget.constraints import FloorPoints, JointLimits
+    from umr_pin.retarget.points import BoundPoints
+    from umr_pin.retarget.tracking import PointTracking
+
+    model = pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer())
+    data = model.createData()
+    lb, ub = None, None
+    for seed in (0, 1):
+        rng = np.random.default_rng(seed)
+        pts = BoundPoints(rng.integers(1, model.njoints, 400), rng.normal(size=(400, 3)) * 0.06,
+                          rng.normal(size=(400, 3)))
+        q = pin.neutral(model)
+        q[2] = 0.76
+        kin = pts.evaluate(model, data, q)
+        _, J = stack_residuals([PointTracking(pts, np.arange(400), kin.positions)], model, data, q, kin)
+        rows = [FloorPoints(pts).rows(model, data, q, kin)]
+        lb, ub = JointLimits.from_model(model).bounds(model, q)
+        qp = StepQP(model.nv)
+        for _ in range(6):
+            target = np.zeros(model.nv)
+            target[6:] = rng.normal(size=model.nv - 6) * 0.5
+            r = -J @ target + rng.normal(size=len(J)) * 0.01
+            for rw in (rows, []):
+                res = qp.solve(r, J, lb, ub, rw)
+                assert not res.flags & FLAG_FALLBACK
+                assert np.linalg.norm(res.dq[6:]) <= 0.4 * (1 + 1e-4)
+                if rw:
+                    assert rw[0].violation(res.dq) <= 1e-5

@@ -65,3 +65,13 @@ def test_validation(setup):
         PointTracking(points, [0, 1], np.zeros((2, 3)), weights=[-1.0, 1.0])
     with pytest.raises(InputError, match="indices"):
         NormalTracking(points, [0, 99], np.ones((2, 3)))
+
+
+def test_shared_kinematics_of_another_point_set_is_not_used(setup, rng):
+    model, data, points, q = setup
+    other = BoundPoints(points.joint_ids, points.local_positions + 0.05, points.local_normals)
+    kin_other = other.evaluate(model, data, q)  # same length, different points
+    block = PointTracking(points, np.arange(5), rng.normal(size=(5, 3)))
+    r_own, _ = block.residual(model, data, q)
+    r_shared, _ = block.residual(model, data, q, kin_other)
+    np.testing.assert_allclose(r_shared, r_own, atol=1e-14)

@@ -113,20 +113,28 @@ class _Solver:
     """One reusable ProxSuite object for a fixed (n, n_in)."""
 
     def __init__(self, n: int, n_in: int, settings: QPSettings) -> None:
-        self.qp = proxqp.dense.QP(n, 0, n_in, True)
+        self.shape = (n, n_in)
+        self.settings = settings
+        self._fresh()
+
+    def _fresh(self) -> None:
+        """A new ProxSuite object (``init`` alone keeps the previous result as the warm start)."""
+        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True)
         s = self.qp.settings
-        s.eps_abs = settings.eps_abs
+        s.eps_abs = self.settings.eps_abs
         s.eps_rel = 0.0
-        s.max_iter = settings.max_iter
+        s.max_iter = self.settings.max_iter
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         s.verbose = False
         self.initialised = False
 
     def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
-        """Warm-started solve; a failed warm solve is retried once from a fresh ``init`` (cold)."""
+        """Warm-started solve; a failed warm solve is retried once on a fresh object (cold)."""
         warm = self.initialised
         x, status, ok = self._run(H, g, C, lo, up, lb, ub)
         if not ok and warm:
+            log.debug("StepQP: warm solve ended with %s; retrying cold", status)
+            self._fresh()
             x, status, ok = self._run(H, g, C, lo, up, lb, ub)
         return x, status, ok
 
@@ -141,7 +149,7 @@ class _Solver:
         x = np.array(self.qp.results.x, dtype=float)
         ok = status == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
         if not ok:
-            self.initialised = False  # a failed run can poison the warm start: re-init next time
+            self._fresh()  # a failed run poisons the warm start of the next call
         return x, status.name, ok
 
 
