@@ -139,10 +139,10 @@ _TWO_SPHERES = """<mujoco model="spheres">
     <body name="base" pos="0 0 1">
       <geom type="sphere" size="0.1"/>
       <body name="mid" pos="0 0 0">
-        <joint name="slide1" type="slide" axis="1 0 0" range="-1 1"/>
-        <inertial pos="0 0 0" mass="0.1" diaginertia="1e-4 1e-4 1e-4"/>
-        <body name="tip" pos="0.5 0 0">
-          <joint name="slide2" type="slide" axis="1 0 0" range="-1 1"/>
+        <joint name="slide1" type="slide" axis="0 0 1" range="-1 1"/>
+        <geom type="sphere" size="0.01"/>
+        <body name="tip" pos="0 0 -0.5">
+          <joint name="slide2" type="slide" axis="0 0 1" range="-1 1"/>
           <geom type="sphere" size="0.1"/>
         </body>
       </body>
@@ -157,9 +157,9 @@ def test_two_spheres_overlapping_3cm_report_3cm_self_penetration(tmp_path):
     path.write_text(_TWO_SPHERES)
     robot = RobotModel.load(path)
     qs = np.repeat(robot.neutral()[None], 3, axis=0)
-    qs[1, 7] = -0.33  # centres 0.17 apart, radii 0.1 + 0.1
-    out = self_penetration(robot, qs)
-    assert out["pairs_checked"] == 1  # base/tip are not adjacent (mid sits between them)
+    qs[1, 7] = 0.33  # centres 0.17 apart, radii 0.1 + 0.1
+    out = self_penetration(robot, qs, q_reference=robot.neutral())
+    assert out["pairs_checked"] == 1  # base/tip are not adjacent (mid sits between them, adjacent to both)
     assert out["max_depth"] == pytest.approx(0.03, abs=1e-5)
     assert out["frame_share"] == pytest.approx(1 / 3)
     assert out["worst_frame"] == 1

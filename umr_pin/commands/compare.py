@@ -80,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     robot = RobotModel.load(_robot_id(args, [pa, pb]))
     source = load_source(args.source) if args.source else None
     ev = RobotEvaluator(robot, EvalSettings(self_collision=not args.no_self_collision))
+    if source is not None and a.frame_ids is None and b.frame_ids is None:
+        log.info("neither file stores source frame ids; source frames are matched by time")
     result = compare(a, b, robot, ev, source)
     series = result.pop("_series")
     print(format_comparison(result))

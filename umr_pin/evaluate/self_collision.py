@@ -1,11 +1,12 @@
 """Self-penetration between non-adjacent links, on convex hulls of the collision geometry (coal).
 
-Uses :class:`umr_pin.retarget.collision.CollisionChecker` (the same checker the solver uses):
-convex hulls of the collision meshes (primitives kept), pairs on the same or on parent/child joints
-excluded, and pairs that already overlap in the neutral configuration excluded (they overlap by
-construction, like an SRDF "disable collisions" entry).  **Approximation**: a hull contains its
-mesh, so hull penetration depths are upper bounds of the mesh's (concave links such as the pelvis
-are fattened); depths are coal's signed distances ``phi < 0`` (EPA).
+Uses :class:`umr_pin.robot.collision.CollisionSet` (the robot's convex collision objects):
+convex hulls of the collision meshes (primitives kept); pairs on the same joint, on adjacent links
+(skipping geometry-less joints) and the registry's exclusions are not checked, nor pairs already
+touching in the reference pose (default the T-pose): they overlap by construction, like an SRDF
+"disable collisions" entry.  **Approximation**: a hull contains its mesh, so hull penetration depths
+are upper bounds of the meshes' (concave links such as the pelvis are fattened); depths are coal's
+signed distances ``phi < 0`` (GJK/EPA).
 
 Per frame ``d_t = max(0, -min_pairs phi)``; a frame penetrates when ``d_t > tol``.
 """
@@ -14,48 +15,50 @@ from __future__ import annotations
 
 import numpy as np
 
-from umr_pin.retarget.collision import CollisionChecker
+from umr_pin.robot.collision import CollisionSet
 
 
-def build_self_checker(robot) -> CollisionChecker | None:
-    """The robot's self-collision checker, or ``None`` when it has no collision geometry."""
-    if len(robot.collision_model.geometryObjects) == 0:
+def build_self_checker(robot, q_reference: np.ndarray | None = None) -> CollisionSet | None:
+    """The robot's collision set (reference pose ``q_reference``, default the T-pose), or ``None``
+    when the robot has no geometry at all."""
+    if len(robot.collision_model.geometryObjects) == 0 and len(robot.visual_model.geometryObjects) == 0:
         return None
-    return CollisionChecker.build(robot.model, robot.collision_model, floor=False, self_collision=True,
-                                  q_ref=robot.neutral(), min_clearance=0.0, tolerance=1e-6)
+    return CollisionSet(robot, q_reference)
 
 
-def self_penetration(robot, qs: np.ndarray, checker: CollisionChecker | None = None, tol: float = 1e-3) -> dict:
+def self_penetration(robot, qs: np.ndarray, checker: CollisionSet | None = None, tol: float = 1e-3,
+                     q_reference: np.ndarray | None = None) -> dict:
     """Self-penetration statistics of configurations ``qs`` (T, nq).
 
     Returns:
         ``max_depth`` (m), ``mean_depth`` (m, over penetrating frames), ``frame_share``,
-        ``worst_frame``, ``worst_pair`` (two geometry names), ``pairs_checked``, ``series`` (T,) depth.
+        ``worst_frame``, ``worst_pair`` (two object names), ``pairs_checked``, ``series`` (T,) depth.
     """
-    checker = build_self_checker(robot) if checker is None else checker
+    checker = build_self_checker(robot, q_reference) if checker is None else checker
     T = len(qs)
     depth = np.zeros(T)
-    worst_pair: list[int | None] = [None] * T
-    if checker is not None and len(checker.self_pairs):
-        data = robot.model.createData()
+    worst_pair: list[tuple[int, int] | None] = [None] * T
+    if checker is not None and len(checker.pairs):
         for t, q in enumerate(np.asarray(qs, dtype=float)):
-            d = checker.distances(robot.model, data, q, threshold=0.0, which="self")
+            d = checker.self_distances(q, threshold=0.0)
             if len(d.phi):
                 k = int(np.argmin(d.phi))
-                depth[t] = -float(d.phi[k])
-                worst_pair[t] = int(d.pair_index[k])
+                depth[t] = max(0.0, -float(d.phi[k]))
+                worst_pair[t] = (int(d.pairs[k, 0]), int(d.pairs[k, 1]))
     pen = depth > tol
-    t_w = int(np.argmax(depth))
-    pair = checker.names(worst_pair[t_w]) if checker is not None and worst_pair[t_w] is not None and pen.any() else None
+    t_w = int(np.argmax(depth)) if T else 0
+    pair = None
+    if pen.any() and worst_pair[t_w] is not None:
+        pair = [checker.objects[i].name for i in worst_pair[t_w]]
     return {
         "max_depth": float(depth.max()) if T else 0.0,
         "mean_depth": float(depth[pen].mean()) if pen.any() else 0.0,
         "frame_share": float(pen.mean()) if T else 0.0,
         "worst_frame": t_w if pen.any() else None,
-        "worst_pair": list(pair) if pair else None,
-        "pairs_checked": int(len(checker.self_pairs)) if checker is not None else 0,
+        "worst_pair": pair,
+        "pairs_checked": int(len(checker.pairs)) if checker is not None else 0,
         "tolerance": float(tol),
-        "method": "coal signed distance on convex hulls of the collision geometry (non-adjacent links, "
-                  "pairs overlapping in the neutral pose excluded)",
+        "method": "coal signed distance on convex hulls of the collision geometry (robot.collision.CollisionSet: "
+                  "non-adjacent links, pairs touching in the T-pose excluded)",
         "series": depth,
     }
