@@ -8,5 +8,6 @@ COMMANDS: tuple[str, ...] = (
     "robots",
     "export",
     "compare",
+    "evaluate",
     "batch",
 )
