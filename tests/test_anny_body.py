@@ -76,6 +76,11 @@ def test_template_frame_and_rest(body):
     arm = head[idx("LeftHand")] - head[idx("LeftArm")]
     assert abs(arm[2]) / np.linalg.norm(arm) < 0.1
     assert 1.5 < body.height < 1.8
+    # a closed surface with outward (counter-clockwise) faces
+    import trimesh
+
+    mesh = trimesh.Trimesh(t, body.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and 0.03 < mesh.volume < 0.12
     # the weights are a partition of unity
     np.testing.assert_allclose(np.asarray(body.weights.sum(axis=1)).ravel(), 1.0, atol=1e-9)
 

@@ -137,7 +137,8 @@ def _anny_model() -> Iterator[object]:
     Anny's first build writes about 0.8 GB under its cache directory, of which only the
     ``build_compact_model_data_*`` file (about 50 MB) is needed to rebuild in under a second.  The
     model is built in a temporary directory seeded with hard links to the kept compact files; new
-    compact files are moved to ``cache_dir()/anny/anny-data`` and everything else is deleted.
+    compact files are copied (atomically) to ``cache_dir()/anny/anny-data`` and the temporary directory
+    is deleted.
     """
     import anny
     from anny import paths as anny_paths
