@@ -97,13 +97,75 @@ def bench_training(n: int = 4096, steps: int = 500, threads: int = 1, train_huma
             "normalized_chamfer": normalized_chamfer(out, rp, 1.0), "coverage": coverage(rp, out, 1.0)}
 
 
+def _real_pair(n: int = 4096):
+    """Anny's default T-pose body and the G1 exterior surface (both need their caches/packages)."""
+    from umr_pin.correspondence import CanonicalFrame, pelvis_center_from_segments, point_labels
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.robot.surface import robot_surface
+    from umr_pin.sources.anny_body import AnnyBody
+
+    body = AnnyBody.load()
+    labels = body.segment_labels()
+    hs = sample_even(body.template, body.faces, n, 1000)
+    hf = CanonicalFrame.from_mesh(body.template, pelvis_center_from_segments(body.template, labels), name="anny")
+    robot = RobotModel.load("g1")
+    surf = robot_surface(robot, n_points=n, seed=9000)
+    pelvis = robot.forward(robot.tpose).oMi[1].translation.copy()  # the free-flyer (pelvis) joint
+    rf = CanonicalFrame.from_mesh(surf.mesh_vertices, pelvis, name="g1")
+    slot_labels = point_labels(body.faces, hs.face_ids, hs.barycentric, labels)
+    return body, hs, hf, slot_labels, robot, surf, rf
+
+
+def _segment_shares(slot_labels, robot, surf, points_world) -> dict:
+    """Share of each limb segment's slots bound to a robot link of the same side and limb (G1 names)."""
+    from umr_pin.correspondence import bind_to_mesh
+
+    b = bind_to_mesh(points_world, surf.mesh_vertices, surf.mesh_faces)
+    names = np.array(robot.model.names)[surf.mesh_joint_ids[b.face_ids]]
+    rules = {"Hand": ("wrist",), "ForeArm": ("elbow", "wrist"), "Arm": ("shoulder", "elbow"),
+             "UpLeg": ("hip",), "Leg": ("knee",), "Foot": ("ankle",)}
+    out = {}
+    for side in ("left", "right"):
+        for part, keys in rules.items():
+            from umr_pin.sources.segments import INDEX
+            mine = slot_labels == INDEX[side + part]
+            ok = np.array([n.startswith(side) and any(k in n for k in keys) for n in names[mine]])
+            out[side + part] = round(float(ok.mean()), 3) if ok.size else float("nan")
+    left = np.isin(slot_labels, [INDEX[s] for s in INDEX if s.startswith("left")])
+    out["left_on_left_links"] = round(float(np.mean([n.startswith("left") for n in names[left]])), 3)
+    out["bind_distance_mm_p95"] = round(1e3 * float(np.percentile(b.distance, 95)), 2)
+    return out
+
+
+def bench_real(steps: tuple[int, ...] = (500, 150), threads: int = 1, lr: float = 1e-3,
+               train_human: bool = False) -> list[dict]:
+    """Anny -> G1 at N = 4096: geodesic time on the 13.7k-vertex body, training time and quality per schedule."""
+    body, hs, hf, slot_labels, robot, surf, rf = _real_pair()
+    nb, wg, cg = _timed(lambda: geodesic_knn(body.template, body.faces, hs.points, hs.face_ids))
+    hp, rp = hf.to_canonical(hs.points), rf.to_canonical(surf.points)
+    rows = [{"geodesic_vertices": len(body.template), "geodesic_wall": wg, "geodesic_cpu": cg}]
+    for st in steps:
+        settings = TrainSettings(steps=st, num_threads=threads, lr=lr, train_human=train_human)
+        (out, hist), w, c = _timed(lambda: train_correspondence(hp, rp, nb, settings, progress=False))
+        world = rf.from_canonical(out)
+        rows.append({"steps": st, "lr": lr, "threads": threads, "train_human": train_human, "wall": round(w, 1), "cpu": round(c, 1),
+                     "ms_per_step_cpu": round(1e3 * c / st, 1),
+                     "chamfer_start": float(hist["chamfer"][0]), "chamfer_end": float(hist["chamfer"][-1]),
+                     "normalized_chamfer": round(normalized_chamfer(out, rp, 1.0), 5),
+                     "coverage_3pct": coverage(rp, out, 1.0),
+                     **_segment_shares(slot_labels, robot, surf, world)})
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--human", action="store_true", help="also train the human (reference batch 2)")
-    ap.add_argument("--only", choices=["sampling", "geodesic", "training"], default=None)
+    ap.add_argument("--only", choices=["sampling", "geodesic", "training", "real"], default=None)
+    ap.add_argument("--real-steps", default="500,150", help="schedules (steps) for --only real")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     if args.only in (None, "sampling"):
@@ -112,6 +174,8 @@ def main() -> None:
         print("geodesic", bench_geodesic())
     if args.only in (None, "training"):
         print("training", bench_training(steps=args.steps, threads=args.threads, train_human=args.human, lr=args.lr))
+    if args.only == "real":
+        print("real", bench_real(tuple(int(s) for s in args.real_steps.split(",")), args.threads, args.lr, args.human))
 
 
 if __name__ == "__main__":
