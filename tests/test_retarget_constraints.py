@@ -66,6 +66,7 @@ def test_floor_points_rows(g1, rng):
     n_cand = int((z < 0.05).sum())
     assert len(rows) == min(16, n_cand) and n_cand > 0
     idx = np.argsort(z, kind="stable")[: len(rows)]
+    np.testing.assert_array_equal(rows.ids, idx)
     np.testing.assert_allclose(-rows.lower, z[idx], atol=1e-12)  # lower = z_floor - z, lowest first
     rows2 = block.rows(model, data, q, kin)
     np.testing.assert_allclose(rows2.A, rows.A, atol=1e-14)
@@ -85,11 +86,9 @@ def test_collision_rows_predict_distance_change(g1, rng, kind):
     assert 0 < len(rows) <= block.max_rows
     phi = block.margin - rows.lower
     assert np.all(np.diff(phi) >= 0) and phi.max() < block.threshold
-    D = checker.distances(model, data, q, which=kind)
-    order = np.argsort(D.phi, kind="stable")[: len(rows)]
     dq = small_step(model, rng)
     D2 = checker.distances(model, data, pin.integrate(model, q, dq), which=kind)
-    phi2 = D2.phi[np.searchsorted(D2.pair_index, D.pair_index[order])]
+    phi2 = D2.phi[np.searchsorted(D2.pair_index, rows.ids)]
     assert np.abs(phi2 - phi).max() > 1e-6
     np.testing.assert_allclose(phi + rows.A @ dq, phi2, atol=2e-8)
 
@@ -98,3 +97,35 @@ def test_rows_violation():
     rows = ConstraintRows(np.eye(2), np.array([0.0, -np.inf]), np.array([np.inf, 1.0]))
     assert rows.violation(np.array([0.5, 0.5])) == 0.0
     assert rows.violation(np.array([-0.2, 1.5])) == pytest.approx(0.5)
+
+
+@pytest.fixture(scope="module")
+def g1_robot_set():
+    from umr_pin.robot.collision import CollisionSet
+    from umr_pin.robot.model import RobotModel
+
+    robot = RobotModel.load("g1")
+    return robot, CollisionSet(robot)
+
+
+@pytest.mark.parametrize("kind", ["floor", "self"])
+def test_rows_from_the_robot_collision_set(g1_robot_set, rng, kind):
+    from umr_pin.retarget.collision import CollisionSetDistances
+
+    robot, cset = g1_robot_set
+    model = robot.model
+    data = model.createData()
+    source = CollisionSetDistances(cset, z_floor=0.0)
+    block = FloorCollision(source) if kind == "floor" else SelfCollision(source, max_rows=32)
+    q = crouched_q(model, rng, z=0.55)
+    rows = block.rows(model, data, q)
+    assert len(rows) > 0
+    phi = block.margin - rows.lower
+    dq = small_step(model, rng, 1e-3)
+    D2 = source.distances(model, data, pin.integrate(model, q, dq), which=kind)
+    lookup = {int(p): v for p, v in zip(D2.pair_index, D2.phi)}
+    phi2 = np.array([lookup[int(p)] for p in rows.ids])
+    change = phi2 - phi
+    assert np.abs(change).max() > 1e-5
+    # coal's default GJK tolerance (1e-6 m) in the robot's set: first order to a few micrometres
+    np.testing.assert_allclose(phi + rows.A @ dq, phi2, atol=5e-6)

@@ -245,3 +245,55 @@ class CollisionChecker:
             w2[k] = r.getNearestPoint2()
             n[k] = r.normal
         return Distances(phi, w1, w2, n, self._joint[self._obj1[idx]], self._joint[self._obj2[idx]], idx)
+
+
+class CollisionSetDistances:
+    """The :meth:`CollisionChecker.distances` interface over a robot's own collision set.
+
+    Adapts :class:`umr_pin.robot.collision.CollisionSet` (hulls / primitives / skeleton capsules
+    chosen per link by the robot module, its exclusions and reference-pose filter) so the constraint
+    blocks can use it instead of a :class:`CollisionChecker` built from a bare ``GeometryModel``.
+    Floor pairs are reported as (object, floor) with the floor witness the object's lowest point
+    projected onto ``z = z_floor``, normal (0, 0, -1) and joint 0; ``pair_index`` is the object
+    index for floor pairs and ``n_objects + pair row`` for self pairs.
+
+    Args:
+        collision_set: a ``CollisionSet`` (anything with ``floor_distances(q, floor_z)``,
+            ``self_distances(q, threshold)``, ``pairs`` and ``n_objects``).
+        z_floor: floor height, metres.
+    """
+
+    def __init__(self, collision_set, z_floor: float = 0.0) -> None:
+        self.collision_set = collision_set
+        self.z_floor = float(z_floor)
+        self._pair_row = {(int(a), int(b)): k for k, (a, b) in enumerate(np.asarray(collision_set.pairs))}
+
+    def distances(self, model: pin.Model, data: pin.Data, q: np.ndarray | None = None,
+                  threshold: float = np.inf, which: str = "all") -> Distances:
+        """Signed distances below ``threshold`` at ``q`` (required: the set keeps its own workspace)."""
+        if q is None:
+            raise InputError("CollisionSetDistances.distances: q is required")
+        if which not in ("all", "floor", "self"):
+            raise InputError(f"CollisionSetDistances.distances: which must be 'all', 'floor' or 'self', got {which!r}")
+        cs = self.collision_set
+        parts = []
+        cs.update(q)
+        if which in ("all", "floor"):
+            f = cs.floor_distances(q, floor_z=self.z_floor, update=False)
+            keep = np.flatnonzero(f.phi < threshold)
+            w1 = np.asarray(f.points)[keep]
+            w2 = w1.copy()
+            w2[:, 2] = self.z_floor
+            n = np.tile(-UP, (len(keep), 1))
+            parts.append((f.phi[keep], w1, w2, n, np.asarray(f.joint_ids)[keep], np.zeros(len(keep), np.int64), keep))
+        if which in ("all", "self"):
+            sd = cs.self_distances(q, threshold=threshold if np.isfinite(threshold) else 1e9, update=False)
+            keep = np.flatnonzero(sd.phi < threshold)
+            rows = np.array([self._pair_row[(int(a), int(b))] for a, b in sd.pairs[keep]], dtype=np.int64)
+            parts.append((sd.phi[keep], sd.pa[keep], sd.pb[keep], sd.normal[keep], sd.joint_ids[keep, 0],
+                          sd.joint_ids[keep, 1], cs.n_objects + rows))
+        if not parts:
+            return Distances(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+                             np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64))
+        cols = [np.concatenate([p[i] for p in parts]) for i in range(7)]
+        return Distances(*cols)

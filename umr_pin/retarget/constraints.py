@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import ConfigError, InputError
-from umr_pin.retarget.collision import CollisionChecker, Distances
+from umr_pin.retarget.collision import CollisionChecker, CollisionSetDistances, Distances
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 log = logging.getLogger(__name__)
@@ -50,6 +50,7 @@ class ConstraintRows:
         upper: (k,) (``+inf`` for none).
         name: the block that made them (diagnostics).
         relaxable: whether the QP may add slack to these rows when it fails.
+        ids: optional (k,) int identifying each row (point index, collision pair index).
     """
 
     A: np.ndarray
@@ -57,6 +58,7 @@ class ConstraintRows:
     upper: np.ndarray
     name: str = ""
     relaxable: bool = True
+    ids: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = self.A.shape[0]
@@ -173,7 +175,7 @@ class FloorPoints:
             idx = self.select(self.points.positions(data)[:, 2])
             k = self.points.evaluate(model, data, idx=idx, update=False)
             z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
-        return ConstraintRows(Jz, self.z_floor - z, np.full(len(idx), np.inf), "floor_points")
+        return ConstraintRows(Jz, self.z_floor - z, np.full(len(idx), np.inf), "floor_points", ids=idx)
 
 
 def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float, max_rows: int,
@@ -181,7 +183,7 @@ def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float
     order = np.argsort(D.phi, kind="stable")[:max_rows]
     D = D.select(order)
     A = D.jacobians(model, data)
-    return ConstraintRows(A, margin - D.phi, np.full(len(D.phi), np.inf), name)
+    return ConstraintRows(A, margin - D.phi, np.full(len(D.phi), np.inf), name, ids=D.pair_index)
 
 
 @dataclass(frozen=True)
@@ -189,13 +191,14 @@ class FloorCollision:
     """Convex collision geometry stays above the floor: phi + dphi >= margin.
 
     Attributes:
-        checker: a :class:`CollisionChecker` built with ``floor=True`` (its ``z_floor`` is the floor).
+        checker: a :class:`CollisionChecker` built with ``floor=True`` (its ``z_floor`` is the floor),
+            or a :class:`~umr_pin.retarget.collision.CollisionSetDistances` over a robot's collision set.
         margin: metres (0: touching allowed, no penetration).
         threshold: pairs with phi below it get a row (metres).
         max_rows: at most this many rows (the closest).
     """
 
-    checker: CollisionChecker = field(repr=False)
+    checker: CollisionChecker | CollisionSetDistances = field(repr=False)
     margin: float = 0.0
     threshold: float = COLLISION_THRESHOLD
     max_rows: int = 64
@@ -204,7 +207,7 @@ class FloorCollision:
              kin: PointKinematics | None = None) -> ConstraintRows:
         """Rows at q (runs ``computeJointJacobians``)."""
         pin.computeJointJacobians(model, data, q)
-        D = self.checker.distances(model, data, threshold=self.threshold, which="floor")
+        D = self.checker.distances(model, data, q, threshold=self.threshold, which="floor")
         return _distance_rows(model, data, D, self.margin, self.max_rows, "floor_collision")
 
 
@@ -213,13 +216,14 @@ class SelfCollision:
     """Non-adjacent links' convex hulls keep apart: phi + n^T (J_w2 - J_w1) dq >= margin.
 
     Attributes:
-        checker: a :class:`CollisionChecker` built with ``self_collision=True``.
+        checker: a :class:`CollisionChecker` built with ``self_collision=True``, or a
+            :class:`~umr_pin.retarget.collision.CollisionSetDistances`.
         margin: metres (reference -0.001).
         threshold: candidate distance (metres).
         max_rows: at most this many rows (the closest pairs).
     """
 
-    checker: CollisionChecker = field(repr=False)
+    checker: CollisionChecker | CollisionSetDistances = field(repr=False)
     margin: float = SELF_COLLISION_MARGIN
     threshold: float = COLLISION_THRESHOLD
     max_rows: int = 64
@@ -228,5 +232,5 @@ class SelfCollision:
              kin: PointKinematics | None = None) -> ConstraintRows:
         """Rows at q (runs ``computeJointJacobians``)."""
         pin.computeJointJacobians(model, data, q)
-        D = self.checker.distances(model, data, threshold=self.threshold, which="self")
+        D = self.checker.distances(model, data, q, threshold=self.threshold, which="self")
         return _distance_rows(model, data, D, self.margin, self.max_rows, "self_collision")
