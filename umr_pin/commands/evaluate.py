@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder for <clip>.eval.json, summary.json and pictures (default: print only)")
     p.add_argument("--plots", action="store_true", help="write <clip>.series.png (metrics over time)")
     p.add_argument("--sheet", action="store_true", help="write <clip>.sheet.png (contact sheet)")
-    p.add_argument("--gif", action="store_true", help="write <clip>.gif (every 2nd frame at 30 fps or less)")
+    p.add_argument("--gif", action="store_true", help="write <clip>.gif (about 15 frames per second of clip)")
     p.add_argument("--no-self-collision", action="store_true", help="skip the self-penetration metric (faster)")
     p.add_argument("--contact-height", type=float, default=0.05, metavar="M",
                    help="a foot is in contact below this height (m, default 0.05)")
@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     settings = EvalSettings(self_collision=not args.no_self_collision, contact_height=args.contact_height)
     source = load_source(args.source) if args.source else None
     evaluators: dict[str, RobotEvaluator] = {}
+    render_meshes: dict[str, object] = {}
     reports = []
     out = Path(args.out) if args.out else None
     for f in args.files:
@@ -79,14 +80,18 @@ def run(args: argparse.Namespace) -> int:
 
             plot_report_series(rep.series, traj.fps, out / f"{stem}.series.png", title=path.name)
         if args.sheet or args.gif:
-            from umr_pin.viz.render import contact_sheet, render_gif
+            from umr_pin.viz.render import contact_sheet, render_gif, robot_render_mesh
 
+            if rid not in render_meshes:
+                render_meshes[rid] = robot_render_mesh(ev.robot)
             qs = ev.configurations(traj)
             if args.sheet:
-                contact_sheet(ev.robot, qs, out / f"{stem}.sheet.png", source=source, fps=traj.fps)
+                contact_sheet(ev.robot, qs, out / f"{stem}.sheet.png", source=source, fps=traj.fps,
+                              rmesh=render_meshes[rid])
             if args.gif:
                 stride = max(1, int(round(traj.fps / 15.0)))
-                render_gif(ev.robot, qs, out / f"{stem}.gif", traj.fps, source=source, stride=stride)
+                render_gif(ev.robot, qs, out / f"{stem}.gif", traj.fps, source=source, stride=stride,
+                           rmesh=render_meshes[rid])
     summary = summarize(reports)
     print(format_table(summary))
     if out is not None:

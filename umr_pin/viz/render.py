@@ -177,7 +177,7 @@ def _draw_frame(fig, robot, rmesh, q, data, camera, source=None, source_frame=No
 
 def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int] | None = None, source=None,
                   source_ids: np.ndarray | None = None, n_frames: int = 6, panel: int = 240,
-                  camera: Camera = Camera(), fps: float | None = None) -> Path:
+                  camera: Camera = Camera(), fps: float | None = None, rmesh: RobotRenderMesh | None = None) -> Path:
     """PNG grid: one column per chosen frame, the robot on top and (when given) the source below.
 
     Args:
@@ -186,6 +186,7 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
         source: optional :class:`SurfaceMotion`; ``source_ids`` (T,) gives its frame per robot frame
             (default: the same index).
         panel: pixel size of one square panel.
+        rmesh: the robot's render mesh (default: built here; pass one to reuse it over clips).
     """
     from matplotlib.collections import PolyCollection  # noqa: F401 (fail early without matplotlib)
 
@@ -193,7 +194,7 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
     frames = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int)) if frames is None else np.asarray(frames)
     rows = 2 if source is not None else 1
     fig = figure(panel * len(frames) / 100.0, panel * rows / 100.0)
-    rmesh = robot_render_mesh(robot)
+    rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
     data = robot.model.createData()
     sfaces = decimate_faces(source.faces) if source is not None else None
     ids = np.arange(T) if source_ids is None else np.asarray(source_ids)
@@ -212,11 +213,12 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
 
 
 def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None, source_ids: np.ndarray | None = None,
-               stride: int = 1, size: int = 320, camera: Camera = Camera()) -> Path:
+               stride: int = 1, size: int = 320, camera: Camera = Camera(),
+               rmesh: RobotRenderMesh | None = None) -> Path:
     """Animated GIF of the clip (every ``stride``-th frame), the source beside the robot when given."""
     from PIL import Image
 
-    rmesh = robot_render_mesh(robot)
+    rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
     data = robot.model.createData()
     sfaces = decimate_faces(source.faces) if source is not None else None
     ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
