@@ -46,7 +46,7 @@ def bench_sources(bvh_path: str | Path | None = None) -> dict[str, float]:
 
         out["bvh_drive_s"] = _timed(lambda: bvh_surface_motion(bvh_path), repeat=1)
         motion = bvh_surface_motion(bvh_path)
-        ids = np.arange(0, motion.n_frames, max(1, int(round(motion.fps / 30))))
+        ids = np.arange(0, motion.n_frames, max(1, round(motion.fps / 30)))
         out["bvh_pose_30fps_s"] = _timed(lambda: [v for _, v in motion.chunks(ids)], repeat=1)
         out["bvh_frames_posed"] = float(len(ids))
     return out

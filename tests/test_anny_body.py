@@ -47,6 +47,7 @@ def test_cached_load_is_fast_and_needs_no_anny(body):
 def test_numpy_skinning_equals_anny(body, rng):
     """Our LBS from the cache equals Anny's own posed vertices (world parameterization) to 1e-5 m."""
     import torch
+
     from umr_pin.sources.anny_body import _anny_model
 
     L = _random_local(body, 3, rng)

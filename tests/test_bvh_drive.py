@@ -6,12 +6,19 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from umr_pin.errors import InputError
 from umr_pin.sources import bvh as bvh_io
 from umr_pin.sources import segments
 from umr_pin.sources.anny_body import AnnyBody
-from umr_pin.errors import InputError
-from umr_pin.sources.bvh_drive import (DIRECTION_CHILD, BvhDriveSettings, _leg_length, _smallest_rotation, bvh_surface_motion,
-                                       drive_arrays, rest_alignment)
+from umr_pin.sources.bvh_drive import (
+    DIRECTION_CHILD,
+    BvhDriveSettings,
+    _leg_length,
+    _smallest_rotation,
+    bvh_surface_motion,
+    drive_arrays,
+    rest_alignment,
+)
 from umr_pin.sources.skeleton_map import map_skeleton
 
 pytest.importorskip("anny")
@@ -71,7 +78,7 @@ def cmu(shared_data):
 
 
 def test_cmu_metadata_and_frame(cmu):
-    motion, clip, mapping, _, ids, verts = cmu
+    motion, clip, mapping, _, _, verts = cmu
     assert motion.n_frames == clip.n_frames == 994 and motion.fps == 120.0
     assert motion.provenance["format"] == "bvh" and motion.provenance["skeleton_family"] == mapping.family
     assert abs(verts[..., 2].min()) < 1e-9          # the lowest surface point over the clip is on the floor

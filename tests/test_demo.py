@@ -31,7 +31,7 @@ def clip(body):
 
 
 def _frames(t0: float, t1: float) -> slice:
-    return slice(int(round(t0 * FPS)), int(round(t1 * FPS)) + 1)
+    return slice(round(t0 * FPS), round(t1 * FPS) + 1)
 
 
 def test_metadata(clip, body):

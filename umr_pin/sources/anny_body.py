@@ -39,9 +39,9 @@ import os
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Mapping
 
 import numpy as np
 import scipy.sparse
@@ -206,17 +206,17 @@ def _build_arrays(phenotype: Mapping[str, float]) -> dict[str, np.ndarray]:
     tv = tpose_v @ ANNY_TO_WORLD.T
     hips = ANNY_TO_WORLD @ tpose_w[0, :3, 3]
     C[:3, 3] = [-hips[0], -hips[1], -tv[:, 2].min()]
-    return dict(
-        bind_vertices=bind_v @ ANNY_TO_WORLD.T + C[:3, 3],
-        bind_world=C @ bind_w,
-        rest_world=C @ tpose_w,
-        template=tv + C[:3, 3],
-        faces=faces,
-        weight_values=w, weight_indices=idx,
-        parents=parents,
-        bone_names=np.array(names),
-        anny_to_world=C,
-    )
+    return {
+        "bind_vertices": bind_v @ ANNY_TO_WORLD.T + C[:3, 3],
+        "bind_world": C @ bind_w,
+        "rest_world": C @ tpose_w,
+        "template": tv + C[:3, 3],
+        "faces": faces,
+        "weight_values": w, "weight_indices": idx,
+        "parents": parents,
+        "bone_names": np.array(names),
+        "anny_to_world": C,
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,7 +251,7 @@ class AnnyBody:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def load(cls, phenotype: Mapping[str, float] | None = None, cache: bool = True) -> "AnnyBody":
+    def load(cls, phenotype: Mapping[str, float] | None = None, cache: bool = True) -> AnnyBody:
         """The body for ``phenotype`` (dict of :data:`PHENOTYPE_KEYS`, missing keys 0.5).
 
         With ``cache`` the compact body file ``cache_dir()/anny/cmu_mb_<key>.npz`` (key = hash of
@@ -275,7 +275,7 @@ class AnnyBody:
 
     @classmethod
     def for_height(cls, height: float, phenotype: Mapping[str, float] | None = None,
-                   cache: bool = True) -> "AnnyBody":
+                   cache: bool = True) -> AnnyBody:
         """The body whose T-pose stands ``height`` metres tall (template z extent), fitted by the
         ``height`` phenotype (others from ``phenotype``, default 0.5).
 
@@ -296,13 +296,13 @@ class AnnyBody:
         return body
 
     @classmethod
-    def _from_npz(cls, path: Path) -> "AnnyBody":
+    def _from_npz(cls, path: Path) -> AnnyBody:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         return cls._from_arrays(arrays, str(arrays.pop("meta")))
 
     @classmethod
-    def _from_arrays(cls, a: Mapping[str, np.ndarray], meta: str) -> "AnnyBody":
+    def _from_arrays(cls, a: Mapping[str, np.ndarray], meta: str) -> AnnyBody:
         info = json.loads(meta)
         V, K = a["weight_indices"].shape
         B = len(a["bone_names"])
@@ -481,4 +481,4 @@ def anny_surface_motion(body: AnnyBody, local_rotations: np.ndarray, root_transl
                          joints_fn=joints_fn, joint_names=body.bone_names)
 
 
-__all__ = ["AnnyBody", "anny_surface_motion", "BONE_SEGMENTS", "PHENOTYPE_KEYS", "DEFAULT_PHENOTYPE", "RIG"]
+__all__ = ["BONE_SEGMENTS", "DEFAULT_PHENOTYPE", "PHENOTYPE_KEYS", "RIG", "AnnyBody", "anny_surface_motion"]

@@ -29,9 +29,9 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
@@ -235,7 +235,7 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     L, root = drive_arrays(body, world_rot, positions[:, index["Hips"]], alignment, root_scale)
 
     # floor and centre: lowest surface point over (a sample of) the clip on z = 0, frame 0 above the origin
-    stride = max(1, int(round(clip.fps / settings.floor_sample_fps)))
+    stride = max(1, round(clip.fps / settings.floor_sample_fps))
     sample = np.arange(0, clip.n_frames, stride)
     lowest = min(float(body.pose_local(L[c], root[c])[..., 2].min())
                  for c in np.array_split(sample, max(1, len(sample) // 64)))
@@ -248,4 +248,4 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     return anny_surface_motion(body, L, root, fps=clip.fps, provenance=provenance)
 
 
-__all__ = ["bvh_surface_motion", "BvhDriveSettings", "fit_body_to_legs", "rest_alignment", "drive_arrays", "DIRECTION_CHILD"]
+__all__ = ["DIRECTION_CHILD", "BvhDriveSettings", "bvh_surface_motion", "drive_arrays", "fit_body_to_legs", "rest_alignment"]

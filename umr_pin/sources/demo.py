@@ -239,7 +239,7 @@ def demo_arrays(body: AnnyBody) -> tuple[np.ndarray, np.ndarray]:
     keys = demo_keys()
     key_t = np.array([k.time for k in keys])
     key_L = np.stack([_key_locals(body, k) for k in keys])                    # (K, B, 3, 3)
-    times = np.arange(int(round(DURATION * FPS)) + 1) / FPS
+    times = np.arange(round(DURATION * FPS) + 1) / FPS
     L = np.empty((len(times), body.n_bones, 3, 3))
     for b in range(body.n_bones):
         L[:, b] = Slerp(key_t, Rotation.from_matrix(key_L[:, b]))(times).as_matrix()
@@ -250,7 +250,7 @@ def demo_arrays(body: AnnyBody) -> tuple[np.ndarray, np.ndarray]:
 
 def stance_masks(n_frames: int | None = None) -> dict[str, np.ndarray]:
     """(T,) bool stance mask per foot side ("Left", "Right") of the demo clip."""
-    n = int(round(DURATION * FPS)) + 1 if n_frames is None else n_frames
+    n = round(DURATION * FPS) + 1 if n_frames is None else n_frames
     return {s: m for s, (m, _) in _stance_masks(np.arange(n) / FPS).items()}
 
 
@@ -263,4 +263,4 @@ def demo_motion(body: AnnyBody | None = None) -> SurfaceMotion:
                                provenance={"path": "builtin:demo", "format": "demo", "hash": "demo-v1"})
 
 
-__all__ = ["demo_motion", "demo_arrays", "demo_keys", "stance_masks", "Key", "FPS"]
+__all__ = ["FPS", "Key", "demo_arrays", "demo_keys", "demo_motion", "stance_masks"]
