@@ -5,9 +5,12 @@ Pipeline on plain arrays (the caller supplies meshes in the world frame of :mod:
     sample_even (both surfaces)  ->  CanonicalFrame (centre at the pelvis, divide by height)
     geodesic_knn (human samples) ->  train_correspondence  ->  bind_to_mesh (robot: link; human: triangle)
     cache_key / save_correspondence / load_correspondence;  quality measures.
+
+:func:`build_correspondence` runs the whole stage (with the cache) and returns a :class:`Correspondence`.
 """
 
 from .binding import MeshBinding, bind_to_mesh, interpolate, point_labels, vertex_normals
+from .build import Correspondence, build_correspondence
 from .cache import FORMAT_VERSION, cache_key, load_correspondence, save_correspondence
 from .canonical import CanonicalFrame, body_height, pelvis_center_from_segments, template_order
 from .geodesic import edge_pairs, geodesic_knn, sample_graph
@@ -19,6 +22,7 @@ from .train import TrainSettings, augment, train_correspondence
 
 __all__ = [
     "MeshBinding", "bind_to_mesh", "interpolate", "point_labels", "vertex_normals",
+    "Correspondence", "build_correspondence",
     "FORMAT_VERSION", "cache_key", "load_correspondence", "save_correspondence",
     "CanonicalFrame", "body_height", "pelvis_center_from_segments", "template_order",
     "edge_pairs", "geodesic_knn", "sample_graph",
