@@ -142,3 +142,34 @@ def test_cmu_body_fits_the_legs_and_keeps_foot_contacts(cmu):
         b = np.take_along_axis(xy[1:], lowest[:-1, :, None], axis=1)
         slide = np.linalg.norm(b - a, axis=-1).mean(axis=1) * 30.0                # m/s of the sole
         assert np.median(slide[stance]) < 0.1, side
+
+
+#: CMU "3dsMax-friendly" joint names -> LAFAN1 names (LHipJoint / Neck stay unknown to LAFAN1's table).
+_TO_LAFAN = {"lowerback": "Spine", "Chest": "Spine1", "Chest2": "Spine2", "lowerneck": "Neck", "Neck": "NeckTop"}
+for _side in ("Left", "Right"):
+    _TO_LAFAN.update({f"{_side}Hip": f"{_side}UpLeg", f"{_side}Knee": f"{_side}Leg", f"{_side}Ankle": f"{_side}Foot",
+                      f"{_side}Collar": f"{_side}Shoulder", f"{_side}Shoulder": f"{_side}Arm",
+                      f"{_side}Elbow": f"{_side}ForeArm", f"{_side}Wrist": f"{_side}Hand"})
+
+
+def test_other_family_with_unmapped_bones(cmu, shared_data, body, tmp_path):
+    """The same clip under LAFAN1 names (hip joints, neck top and fingers unmapped) drives the body
+    the same way for every mapped bone; unmapped bones follow their parents."""
+    from dataclasses import replace
+
+    _, clip, _, positions, _, _ = cmu
+    renamed = replace(clip, names=tuple(_TO_LAFAN.get(n, n) for n in clip.names))
+    path = tmp_path / "lafan_named.bvh"
+    bvh_io.write_bvh(renamed, path)
+    motion = bvh_surface_motion(path, body=body)
+    mapping = map_skeleton(bvh_io.read_bvh(path).names)
+    assert mapping.family == "lafan1" and "LHipJoint" in mapping.unmapped
+    names = motion.joint_names
+    J = motion.joints([0, 500])
+    src = {c: renamed.index(s) for c, s in mapping.canonical_to_source.items()}
+    for bone, child in (("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"), ("RightArm", "RightForeArm"),
+                        ("Spine", "Spine1")):
+        d_bvh = positions[[0, 500]][:, src[child]] - positions[[0, 500]][:, src[bone]]
+        d = J[:, names.index(child)] - J[:, names.index(bone)]
+        cos = np.sum(d * d_bvh, -1) / np.linalg.norm(d, axis=-1) / np.linalg.norm(d_bvh, axis=-1)
+        assert cos.min() > 0.999, bone
