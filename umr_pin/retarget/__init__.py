@@ -9,7 +9,8 @@ respect to the tangent of ``pin.integrate``, every residual row scaled by sqrt(c
 """
 
 from umr_pin.retarget.blocks import ResidualBlock, stack_residuals
-from umr_pin.retarget.collision import CollisionChecker, Distances, convex_hull_geometry
+from umr_pin.retarget.collision import (CollisionChecker, CollisionSetDistances, Distances,
+                                        convex_hull_geometry)
 from umr_pin.retarget.constraints import (ConstraintRows, FloorCollision, FloorPoints, JointLimits,
                                           SelfCollision)
 from umr_pin.retarget.dp import DPResult, DPSettings, merge_bidirectional, select_trajectory
@@ -24,7 +25,7 @@ from umr_pin.retarget.step import FrameResult, FrameSolver, SolverSettings
 from umr_pin.retarget.tracking import NormalTracking, PointTracking
 
 __all__ = [
-    "AccelerationSmoothness", "BoundPoints", "CollisionChecker", "ConstraintRows", "DPResult", "DPSettings",
+    "AccelerationSmoothness", "BoundPoints", "CollisionChecker", "CollisionSetDistances", "ConstraintRows", "DPResult", "DPSettings",
     "Distances", "FLAG_FALLBACK", "FLAG_RELAXED", "FLAG_TRUST_REGION", "FilterSettings", "FloorCollision",
     "FloorPoints", "FrameResult", "FrameSolver", "GroundAnchors", "GroundContact", "JointLimits",
     "NormalTracking", "PointKinematics", "PointTracking", "QPSettings", "ResidualBlock", "SelfCollision",

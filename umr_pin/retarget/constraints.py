@@ -135,10 +135,10 @@ class JointLimits:
         return lb, ub
 
     def clamp(self, model: pin.Model, q: np.ndarray) -> np.ndarray:
-        """A copy of ``q`` with the limited scalar joints clipped into their range."""
+        """A copy of ``q`` (..., nq) with the limited scalar joints clipped into their range."""
         iq, _ = self._scalar(model)
         out = np.array(q, dtype=float, copy=True)
-        out[iq] = np.clip(out[iq], self.lower[iq], self.upper[iq])
+        out[..., iq] = np.clip(out[..., iq], self.lower[iq], self.upper[iq])
         return out
 
 

@@ -157,7 +157,7 @@ def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettin
     if has_free_flyer(model) and settings.root_orientation:
         out[:, 3:7] = smooth_rotations(qpos[:, 3:7], settings)
     limits = limits or JointLimits.from_model(model)
-    out = np.stack([limits.clamp(model, q) for q in out]) if len(out) else out
+    out = limits.clamp(model, out)
     if project is not None:
         out = np.asarray(project(out), dtype=float)
         if out.shape != qpos.shape:
