@@ -31,7 +31,7 @@ from umr_pin.batch.jobs import (DEFAULT_PIPELINE, STATUS_FAILED, STATUS_PENDING,
                                 file_sha256, settings_hash)
 from umr_pin.batch.skip import up_to_date
 from umr_pin.batch.summary import SUMMARY_NAME, BatchSummary
-from umr_pin.batch.worker import load_correspondence
+from umr_pin.batch.worker import load_correspondence, resolve_pipeline
 from umr_pin.errors import ConfigError, InputError
 
 log = logging.getLogger(__name__)
@@ -104,10 +104,11 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
 
     Raises:
         InputError: missing folder or correspondence file; ConfigError: two clips map to one output,
-        settings that are not plain JSON values.
+        settings that are not plain JSON values, a ``pipeline`` that cannot be imported.
     """
     settings = dict(settings or {})
     canonical_json(settings)  # fail now, not per clip
+    resolve_pipeline(pipeline)
     if correspondence is not None:
         correspondence = Path(correspondence).resolve()
         if not correspondence.is_file():
