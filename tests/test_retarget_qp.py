@@ -150,3 +150,27 @@ def test_alternating_row_sets_never_fall_back(g1_urdf):
                 assert np.linalg.norm(res.dq[6:]) <= 0.4 * (1 + 1e-4)
                 if rw:
                     assert rw[0].violation(res.dq) <= 1e-5
+
+
+def test_trust_region_with_rows_matches_the_cone_problem(rng):
+    # the LM loop under box + rows against SLSQP on the cone-constrained problem itself
+    r, J = problem(rng, scale=2.0)
+    C = rng.normal(size=(6, NV))
+    rows = [ConstraintRows(C, np.full(6, -0.05), np.full(6, np.inf), "c")]
+    lb, ub = -0.15 * np.ones(NV), 0.15 * np.ones(NV)
+    lb[:6], ub[:6] = -np.inf, np.inf
+    qp = StepQP(NV, settings=QPSettings(max_rows=8, trust_tol=0.005))
+    res = qp.solve(r, J, lb, ub, rows)
+    assert res.flags == FLAG_TRUST_REGION
+    H, g = J.T @ J + 0.01 * np.eye(NV), J.T @ r
+    f = lambda x: 0.5 * x @ H @ x + g @ x  # noqa: E731
+    cons = [{"type": "ineq", "fun": lambda x: C @ x + 0.05, "jac": lambda x: C},
+            {"type": "ineq", "fun": lambda x: 0.16 - x[6:] @ x[6:],
+             "jac": lambda x: np.r_[np.zeros(6), -2 * x[6:]]}]
+    ref = minimize(f, np.zeros(NV), jac=lambda x: H @ x + g, bounds=list(zip(lb, ub)), constraints=cons,
+                   method="SLSQP", options={"ftol": 1e-14, "maxiter": 1000}).x
+    assert np.linalg.norm(res.dq[6:]) <= 0.4 * (1 + 1e-4)
+    assert rows[0].violation(res.dq) <= 1e-5
+    # within the 0.5 % boundary tolerance the objective is the cone optimum's
+    assert f(res.dq) <= f(ref) + 0.005 * abs(f(ref))
+    np.testing.assert_allclose(res.dq, ref, atol=2e-3)
