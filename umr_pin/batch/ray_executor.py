@@ -47,7 +47,9 @@ class RayExecutor:
         num_cpus: CPUs of a local instance (``None``: all of the machine); ignored with an address.
         cpus_per_task: CPUs Ray reserves for each clip.
         max_retries: how often Ray re-runs a clip whose worker process died.
-        runtime_env: passed to ``ray.init`` (e.g. ``{"env_vars": {...}}``).
+        runtime_env: passed to ``ray.init`` (e.g. ``{"env_vars": {"PYTHONPATH": ...}}`` so the tasks can
+            import a ``--pipeline`` module that is not installed).
+        dashboard: start the Ray dashboard with a local instance (off: it costs seconds to start).
         If Ray is already initialised in this process, that instance is used and left running.
     """
 
@@ -56,6 +58,7 @@ class RayExecutor:
     cpus_per_task: float = 1.0
     max_retries: int = 1
     runtime_env: dict[str, Any] | None = field(default=None, hash=False)
+    dashboard: bool = False
     name: str = "ray"
 
     def run(self, jobs: Sequence[ClipJob], context: BatchContext, on_outcome: OnOutcome) -> None:
@@ -64,8 +67,10 @@ class RayExecutor:
         started = False
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"address": self.address, "log_to_driver": False}
-            if self.address is None and self.num_cpus is not None:
-                kwargs["num_cpus"] = int(self.num_cpus)
+            if self.address is None:
+                kwargs["include_dashboard"] = self.dashboard
+                if self.num_cpus is not None:
+                    kwargs["num_cpus"] = int(self.num_cpus)
             if self.runtime_env is not None:
                 kwargs["runtime_env"] = self.runtime_env
             try:
