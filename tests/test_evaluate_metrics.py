@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from umr_pin.errors import InputError
-from umr_pin.evaluate.feet import find_feet, track_foot
+from umr_pin.evaluate.feet import track_foot, track_rigid_foot
+from umr_pin.evaluate.geometry import joint_placements
 from umr_pin.evaluate.fidelity import PointCorrespondence
-from umr_pin.evaluate.geometry import hull_points
 from umr_pin.evaluate.limits import limit_violations
 from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, summarize
 from umr_pin.evaluate.self_collision import self_penetration
@@ -130,6 +130,23 @@ def test_lifted_feet_are_not_in_contact_and_rolling_does_not_slide():
     assert np.abs(tr.slide_speed).max() < 1e-12
     lifted = track_foot(np.stack(pts) + [0, 0, 0.2], FPS)
     assert not lifted.contact.any()
+
+
+def test_chunked_rigid_foot_track_equals_the_track_of_the_posed_points(g1, evaluator, rng):
+    T = 7
+    qs = np.repeat(_standing(g1)[None], T, axis=0)
+    k = g1.joint_index("left_ankle_pitch_joint")
+    qs[:, 7 + k] = np.linspace(-0.3, 0.3, T)
+    qs[:, 0] += rng.normal(scale=0.01, size=T)
+    j = evaluator.feet.joints[0]
+    sel = evaluator.hulls.joint == j
+    R, o = joint_placements(g1.model, qs)
+    rigid = track_rigid_foot(evaluator.hulls.local[sel], R[:, j], o[:, j], FPS, chunk=3)
+    posed = track_foot(evaluator.hulls.world_trajectory(g1.model, qs)[:, sel], FPS)
+    np.testing.assert_allclose(rigid.height, posed.height, atol=1e-12)
+    np.testing.assert_allclose(rigid.velocity, posed.velocity, atol=1e-10)
+    lowest = evaluator.hulls.lowest_heights(R, o, chunk=2)
+    np.testing.assert_allclose(lowest, evaluator.hulls.world_trajectory(g1.model, qs)[..., 2].min(axis=1), atol=1e-12)
 
 
 # ------------------------------------------------------------------------------------------ self

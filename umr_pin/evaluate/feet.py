@@ -111,6 +111,32 @@ def track_foot(points: np.ndarray, fps: float, z_floor: float = 0.0, contact_hei
     return FootTrack(height, vel, contact)
 
 
+def track_rigid_foot(local: np.ndarray, R: np.ndarray, o: np.ndarray, fps: float, z_floor: float = 0.0,
+                     contact_height: float = 0.05, contact_vz: float = 0.3, chunk: int = 256) -> FootTrack:
+    """:func:`track_foot` for points ``local`` (P, 3) fixed to one joint with placements R (T, 3, 3), o (T, 3).
+
+    The lowest point index ``i*(t)`` is found chunk by chunk; its neighbours' positions come from the
+    stored placements, so memory stays ``chunk * P`` whatever the clip length.
+    """
+    T = len(R)
+    i_star = np.empty(T, dtype=np.int64)
+    for s in range(0, T, chunk):
+        z = np.einsum("pk,tk->tp", local, R[s:s + chunk, 2, :]) + o[s:s + chunk, 2, None]
+        i_star[s:s + chunk] = z.argmin(axis=1)
+    l = local[i_star]  # (T, 3) the material point lowest at each frame
+    rows = np.arange(T)
+    at = lambda k: np.einsum("tij,tj->ti", R[k], l) + o[k]  # noqa: E731 - that point at frames k (T,)
+    p = at(rows)
+    height = p[:, 2] - z_floor
+    if T < 2:
+        vel = np.zeros((T, 3))
+    else:
+        nxt, prv = np.minimum(rows + 1, T - 1), np.maximum(rows - 1, 0)
+        vel = (at(nxt) - at(prv)) * (fps / (nxt - prv).astype(float))[:, None]
+    contact = (height < contact_height) & (np.abs(vel[:, 2]) < contact_vz)
+    return FootTrack(height, vel, contact)
+
+
 def foot_sliding(tracks: dict[str, FootTrack]) -> dict:
     """Slide statistics over the contact frames of every foot: mean, median, p95, max (m/s), contact share."""
     speeds = np.concatenate([t.slide_speed[t.contact] for t in tracks.values()])

@@ -12,11 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def lowest_heights(world_points: np.ndarray) -> np.ndarray:
-    """(T,) height of the lowest point of each frame from (T, P, 3) world points, metres."""
-    return np.asarray(world_points)[..., 2].min(axis=-1)
-
-
 def floor_penetration(lowest: np.ndarray, z_floor: float = 0.0, tol: float = 1e-3) -> dict:
     """Penetration statistics from the per-frame lowest heights ``lowest`` (T,), metres.
 

@@ -24,6 +24,9 @@ from umr_pin.robot.meshes import geometry_mesh
 
 log = logging.getLogger(__name__)
 
+#: Frames per chunk of the vectorised per-frame computations.
+CHUNK = 256
+
 
 @dataclass(frozen=True)
 class HullPoints:
@@ -49,9 +52,39 @@ class HullPoints:
         return np.einsum("pij,pj->pi", R[self.joint], self.local) + t[self.joint]
 
     def world_trajectory(self, model: pin.Model, qs: np.ndarray) -> np.ndarray:
-        """(T, P, 3) world positions for configurations ``qs`` (T, nq)."""
+        """(T, P, 3) world positions for configurations ``qs`` (T, nq); memory T * P * 24 bytes."""
         data = model.createData()
         return np.stack([self.world(model, data, q) for q in np.asarray(qs, dtype=float)])
+
+    def lowest_heights(self, R: np.ndarray, o: np.ndarray, chunk: int = CHUNK) -> np.ndarray:
+        """(T,) height of the lowest point per frame from joint placements ``R`` (T, J, 3, 3), ``o`` (T, J, 3).
+
+        Per joint j only the z row is needed, ``z = l R_j[2]^T + o_j[2]``; frames go in chunks so
+        memory stays ``chunk * P`` numbers whatever the clip length.
+        """
+        T = len(R)
+        out = np.full(T, np.inf)
+        for j in np.unique(self.joint):
+            pts = self.local[self.joint == j]  # (P_j, 3)
+            for s in range(0, T, chunk):
+                z = np.einsum("pk,tk->tp", pts, R[s:s + chunk, j, 2, :]) + o[s:s + chunk, j, 2, None]
+                out[s:s + chunk] = np.minimum(out[s:s + chunk], z.min(axis=1))
+        return out
+
+
+def joint_placements(model: pin.Model, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (T, J, 3, 3) and positions (T, J, 3) of every joint (J = model.njoints) at ``qs``."""
+    data = model.createData()
+    qs = np.asarray(qs, dtype=float)
+    R = np.empty((len(qs), model.njoints, 3, 3))
+    o = np.empty((len(qs), model.njoints, 3))
+    for t, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        for j in range(model.njoints):
+            M = data.oMi[j]
+            R[t, j] = M.rotation
+            o[t, j] = M.translation
+    return R, o
 
 
 def _hull_vertices(v: np.ndarray) -> np.ndarray:

@@ -30,9 +30,9 @@ from typing import Sequence
 import numpy as np
 
 from umr_pin.errors import InputError
-from umr_pin.evaluate.feet import FootTrack, find_feet, foot_sliding, track_foot
-from umr_pin.evaluate.floor import floor_penetration, lowest_heights
-from umr_pin.evaluate.geometry import hull_points
+from umr_pin.evaluate.feet import FootTrack, find_feet, foot_sliding, track_rigid_foot
+from umr_pin.evaluate.floor import floor_penetration
+from umr_pin.evaluate.geometry import hull_points, joint_placements
 from umr_pin.evaluate.limits import limit_violations
 from umr_pin.evaluate.self_collision import build_self_checker, self_penetration
 from umr_pin.evaluate.smoothness import joint_smoothness, speed_series
@@ -143,13 +143,14 @@ class RobotEvaluator:
             traj = traj.to_model_order(robot.joint_names)
         return traj.qpos()
 
-    def foot_tracks(self, qs: np.ndarray, fps: float, world: np.ndarray | None = None) -> dict[str, FootTrack]:
-        """{left, right} lowest-point tracks of the robot's feet."""
+    def foot_tracks(self, qs: np.ndarray, fps: float, placements=None) -> dict[str, FootTrack]:
+        """{left, right} lowest-point tracks of the robot's feet (``placements`` = :func:`joint_placements`)."""
         s = self.settings
-        world = self.hulls.world_trajectory(self.robot.model, qs) if world is None else world
+        R, o = joint_placements(self.robot.model, qs) if placements is None else placements
         out = {}
         for side, j in zip(("left", "right"), self.feet.joints):
-            out[side] = track_foot(world[:, self.hulls.joint == j], fps, s.z_floor, s.contact_height, s.contact_vz)
+            out[side] = track_rigid_foot(self.hulls.local[self.hulls.joint == j], R[:, j], o[:, j], fps,
+                                         s.z_floor, s.contact_height, s.contact_vz)
         return out
 
     def evaluate(self, traj, source=None, correspondence=None) -> ClipReport:
@@ -164,9 +165,9 @@ class RobotEvaluator:
         """
         s, robot = self.settings, self.robot
         qs = self.configurations(traj)
-        world = self.hulls.world_trajectory(robot.model, qs)
+        R, o = joint_placements(robot.model, qs)
         series: dict[str, np.ndarray] = {}
-        lowest = lowest_heights(world)
+        lowest = self.hulls.lowest_heights(R, o)
         series["lowest_height"] = lowest - s.z_floor
         metrics: dict = {
             "format": REPORT_FORMAT,
@@ -184,7 +185,7 @@ class RobotEvaluator:
             "smoothness": joint_smoothness(qs[:, 7:], traj.fps, robot.joint_names),
         }
         series["max_joint_speed"] = speed_series(qs[:, 7:], traj.fps)
-        tracks = self.foot_tracks(qs, traj.fps, world)
+        tracks = self.foot_tracks(qs, traj.fps, (R, o))
         metrics["foot_sliding"] = foot_sliding(tracks)
         metrics["foot_sliding"]["links"] = list(self.feet.links)
         for side, tr in tracks.items():
