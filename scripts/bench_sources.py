@@ -52,5 +52,37 @@ def bench_sources(bvh_path: str | Path | None = None) -> dict[str, float]:
     return out
 
 
+def bench_long_bvh(bvh_path: str | Path, repeat: int = 12) -> dict[str, float]:
+    """Seconds to drive the body from a clip made of ``repeat`` copies of ``bvh_path``'s motion (the
+    floor search poses it at 30 fps) and to pose one 256-frame chunk; peak memory in MB (ru_maxrss)."""
+    import resource
+    import tempfile
+    from dataclasses import replace
+
+    import numpy as np
+
+    from umr_pin.sources.bvh import read_bvh, write_bvh
+    from umr_pin.sources.bvh_drive import bvh_surface_motion
+
+    base = read_bvh(bvh_path)
+    long = replace(base, motion=np.tile(base.motion, (repeat, 1)))
+    out: dict[str, float] = {"frames": float(long.n_frames), "seconds_of_motion": long.n_frames / long.fps}
+    with tempfile.TemporaryDirectory() as tmp:
+        file = Path(tmp) / "long.bvh"
+        write_bvh(long, file, digits=4)
+        t = time.perf_counter()
+        motion = bvh_surface_motion(file)
+        out["drive_s"] = time.perf_counter() - t
+        t = time.perf_counter()
+        motion.vertices(np.arange(256))
+        out["pose_256_s"] = time.perf_counter() - t
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
 if __name__ == "__main__":
-    print(json.dumps(bench_sources(sys.argv[1] if len(sys.argv) > 1 else None), indent=2))
+    path = sys.argv[1] if len(sys.argv) > 1 else None
+    result = bench_sources(path)
+    if path is not None:
+        result["long"] = bench_long_bvh(path)
+    print(json.dumps(result, indent=2))

@@ -109,6 +109,17 @@ def test_forward_kinematics_definition(body, rng):
     assert d[2] < -0.9 * np.linalg.norm(d)
 
 
+def test_vertex_subsets_and_hull_vertices(body, rng):
+    L = _random_local(body, 6, rng)
+    root = rng.normal(size=(6, 3))
+    full = body.pose_local(L, root)
+    ids = body.hull_vertex_ids()
+    np.testing.assert_allclose(body.pose_local(L, root, vertex_ids=ids), full[:, ids], atol=1e-12)
+    assert len(ids) < 0.3 * len(body.template)
+    err = full[:, ids, 2].min(axis=1) - full[..., 2].min(axis=1)
+    assert (err >= 0).all() and err.max() < 0.005
+
+
 def test_segments_non_empty_and_mirrored(body):
     labels = body.segment_labels()
     counts = np.bincount(labels, minlength=len(segments.SEGMENTS))

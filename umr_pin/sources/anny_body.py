@@ -39,7 +39,7 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -389,31 +389,49 @@ class AnnyBody:
         return self.forward_kinematics(local_rotations, root_translation)[..., :3, 3]
 
     # ------------------------------------------------------------------ skinning
-    def pose(self, world_bone_transforms: np.ndarray) -> np.ndarray:
+    def pose(self, world_bone_transforms: np.ndarray, vertex_ids: np.ndarray | None = None) -> np.ndarray:
         """Posed vertices (T, V, 3), metres, world frame, by linear blend skinning.
 
         ``v_i = sum_b w_ib (G_b inv(bind_b)) [bind_vertices_i; 1]`` with ``G`` (T, B, 4, 4) the world
         bone transforms (see module docstring); ``pose(rest_world[None])[0] == template``.
-        Computed in batches of :data:`POSE_BATCH` frames as one sparse-times-dense product each.
+        ``vertex_ids`` (n,) poses only those vertices (T, n, 3).  Computed in batches of
+        :data:`POSE_BATCH` frames as one sparse-times-dense product each.
         """
         G = np.asarray(world_bone_transforms, dtype=float)
         B = self.n_bones
         if G.ndim != 4 or G.shape[1:] != (B, 4, 4):
             raise InputError(f"world bone transforms must be (T, {B}, 4, 4), got {G.shape}")
         bind_inv = np.linalg.inv(self.bind_world)
-        x = self.bind_vertices
+        W, x = self.weights, self.bind_vertices
+        if vertex_ids is not None:
+            W, x = W[vertex_ids], x[vertex_ids]
         out = np.empty((G.shape[0], len(x), 3))
         for s in range(0, G.shape[0], POSE_BATCH):
             A = (G[s:s + POSE_BATCH] @ bind_inv)[..., :3, :]           # (t, B, 3, 4)
             t = A.shape[0]
-            M = self.weights @ A.transpose(1, 0, 2, 3).reshape(B, -1)  # (V, t*12)
+            M = W @ A.transpose(1, 0, 2, 3).reshape(B, -1)             # (V, t*12)
             M = M.reshape(len(x), t, 3, 4)
             out[s:s + t] = (np.einsum("vtij,vj->tvi", M[..., :3], x) + M[..., 3].transpose(1, 0, 2))
         return out
 
-    def pose_local(self, local_rotations: np.ndarray, root_translation: np.ndarray) -> np.ndarray:
+    def pose_local(self, local_rotations: np.ndarray, root_translation: np.ndarray,
+                   vertex_ids: np.ndarray | None = None) -> np.ndarray:
         """Posed vertices (T, V, 3) from local rotations (T, B, 3, 3) and root translations (T, 3)."""
-        return self.pose(self.forward_kinematics(local_rotations, root_translation))
+        return self.pose(self.forward_kinematics(local_rotations, root_translation), vertex_ids)
+
+    def hull_vertex_ids(self) -> np.ndarray:
+        """Indices of the vertices on the convex hull of each bone's region (vertices grouped by their
+        strongest bone, bind pose): about a fifth of the mesh.  A rigidly moving region's lowest point
+        is one of its hull vertices, so these find a posed mesh's lowest point (blending near joints
+        moves it by at most a few millimetres in extreme poses)."""
+        from scipy.spatial import ConvexHull
+
+        strongest = np.asarray(self.weights.argmax(axis=1)).ravel()
+        ids = []
+        for b in np.unique(strongest):
+            group = np.flatnonzero(strongest == b)
+            ids.append(group if len(group) < 5 else group[ConvexHull(self.bind_vertices[group]).vertices])
+        return np.unique(np.concatenate(ids))
 
     def rest_local(self, n_frames: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Identity local rotations (T, B, 3, 3) and the T-pose root translation (T, 3)."""
@@ -450,6 +468,10 @@ def _fit_height(height: float, base: Mapping[str, float], tol: float = 1e-5) -> 
     return 0.5 * (lo + hi)
 
 
+#: ``drive(frame_ids) -> (local_rotations (n, B, 3, 3), root_translation (n, 3))`` of those frames.
+DriveFn = Callable[[np.ndarray], "tuple[np.ndarray, np.ndarray]"]
+
+
 def anny_surface_motion(body: AnnyBody, local_rotations: np.ndarray, root_translation: np.ndarray,
                         fps: float, provenance: Mapping | None = None) -> SurfaceMotion:
     """A :class:`SurfaceMotion` that poses ``body`` on demand, chunk by chunk.
@@ -466,19 +488,27 @@ def anny_surface_motion(body: AnnyBody, local_rotations: np.ndarray, root_transl
     if L.ndim != 4 or L.shape[1:] != (body.n_bones, 3, 3) or p.shape != (L.shape[0], 3):
         raise InputError(f"local_rotations must be (T, {body.n_bones}, 3, 3) and root_translation (T, 3); "
                          f"got {L.shape} and {p.shape}")
+    return lazy_anny_surface_motion(body, lambda ids: (L[ids], p[ids]), len(L), fps, provenance)
+
+
+def lazy_anny_surface_motion(body: AnnyBody, drive: DriveFn, n_frames: int, fps: float,
+                             provenance: Mapping | None = None) -> SurfaceMotion:
+    """Like :func:`anny_surface_motion`, with the pose of each requested chunk computed by ``drive``
+    (so a long clip's rotations need not sit in memory either)."""
     prov = dict(provenance or {})
     prov.setdefault("format", "anny")
     prov.update(body.provenance())
 
     def pose_fn(ids: np.ndarray) -> np.ndarray:
-        return body.pose_local(L[ids], p[ids])
+        return body.pose_local(*drive(ids))
 
     def joints_fn(ids: np.ndarray) -> np.ndarray:
-        return body.joint_positions(L[ids], p[ids])
+        return body.joint_positions(*drive(ids))
 
     return SurfaceMotion(template=body.template, faces=body.faces, segments=body.segment_labels(),
-                         fps=float(fps), n_frames=int(L.shape[0]), pose_fn=pose_fn, provenance=prov,
+                         fps=float(fps), n_frames=int(n_frames), pose_fn=pose_fn, provenance=prov,
                          joints_fn=joints_fn, joint_names=body.bone_names)
 
 
-__all__ = ["BONE_SEGMENTS", "DEFAULT_PHENOTYPE", "PHENOTYPE_KEYS", "RIG", "AnnyBody", "anny_surface_motion"]
+__all__ = ["BONE_SEGMENTS", "DEFAULT_PHENOTYPE", "PHENOTYPE_KEYS", "RIG", "AnnyBody", "anny_surface_motion",
+           "lazy_anny_surface_motion"]

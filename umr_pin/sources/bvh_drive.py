@@ -22,6 +22,9 @@ Steps
     5. Root: the Anny Hips head follows the BVH hips, scaled by the leg-length ratio (Anny / BVH)
        so the feet move as far as the skeleton's do; the clip is then put on the floor from its
        lowest surface point over the clip and centred so frame 0's hips are above the origin.
+
+Memory: poses are computed per requested chunk straight from the BVH channels (forward kinematics,
+transfer, skinning), so a long clip's rotations are never held for every frame at once.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 
 from umr_pin.errors import InputError
 from umr_pin.sources import bvh as bvh_io
-from umr_pin.sources.anny_body import AnnyBody, anny_surface_motion
+from umr_pin.sources.anny_body import AnnyBody, lazy_anny_surface_motion
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.sources.skeleton_map import SkeletonMapping, map_skeleton
 
@@ -184,6 +187,21 @@ def drive_arrays(body: AnnyBody, world_rotations: Mapping[str, np.ndarray], hips
     return L, root_scale * np.asarray(hips_position, dtype=float)
 
 
+#: Frames re-posed in full after the hull-vertex search for the lowest point.
+FLOOR_REFINE_FRAMES = 16
+
+
+def _lowest_point(body: AnnyBody, drive, n_frames: int, stride: int) -> float:
+    """Lowest surface z over every ``stride``-th frame: hull vertices of every frame first, then the
+    :data:`FLOOR_REFINE_FRAMES` lowest frames posed in full (about 4x cheaper than posing all)."""
+    sample = np.arange(0, n_frames, stride)
+    hull = body.hull_vertex_ids()
+    per_frame = np.concatenate([body.pose_local(*drive(c), vertex_ids=hull)[..., 2].min(axis=1)
+                                for c in np.array_split(sample, max(1, len(sample) // 64))])
+    best = sample[np.argsort(per_frame)[:FLOOR_REFINE_FRAMES]]
+    return float(body.pose_local(*drive(best))[..., 2].min())
+
+
 def _file_hash(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -213,13 +231,13 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     heading = bvh_io.heading_alignment(clip, mapping, up_axis)
     index = {c: clip.index(s) for c, s in mapping.canonical_to_source.items()}
 
-    positions, rotations = clip.to_world(None, mpu, up_axis, heading)
     k = settings.rest_frame
     if k is None:
         rest_p = clip.rest_world_positions(mpu, up_axis, heading)
+        reference = None
     elif 0 <= k < clip.n_frames:
-        rest_p = positions[k]
-        rotations = rotations @ np.swapaxes(rotations[k], -1, -2)[None]  # W(t) W(k)^T: change from frame k
+        rest_p, ref_rot = clip.to_world([k], mpu, up_axis, heading)
+        rest_p, reference = rest_p[0], np.swapaxes(ref_rot[0], -1, -2)  # W(t) W(k)^T: change from frame k
     else:
         raise InputError(f"{path}: rest_frame {k} is outside the clip's frames 0..{clip.n_frames - 1}")
     bvh_rest = {c: rest_p[j] for c, j in index.items()}
@@ -230,22 +248,26 @@ def bvh_surface_motion(path: str | os.PathLike, unit: float | None = None, up: s
     anny_rest = _rest_positions(body)
     alignment = rest_alignment(body, bvh_rest)
     root_scale = float(_leg_length(anny_rest) / _leg_length(bvh_rest))
+    shift = np.zeros(3)
 
-    world_rot = {c: rotations[:, j] for c, j in index.items()}
-    L, root = drive_arrays(body, world_rot, positions[:, index["Hips"]], alignment, root_scale)
+    def drive(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        positions, rotations = clip.to_world(ids, mpu, up_axis, heading)
+        if reference is not None:
+            rotations = rotations @ reference
+        world_rot = {c: rotations[:, j] for c, j in index.items()}
+        L, root = drive_arrays(body, world_rot, positions[:, index["Hips"]], alignment, root_scale)
+        return L, root - shift
 
     # floor and centre: lowest surface point over (a sample of) the clip on z = 0, frame 0 above the origin
-    stride = max(1, round(clip.fps / settings.floor_sample_fps))
-    sample = np.arange(0, clip.n_frames, stride)
-    lowest = min(float(body.pose_local(L[c], root[c])[..., 2].min())
-                 for c in np.array_split(sample, max(1, len(sample) // 64)))
-    root = root - np.array([root[0, 0], root[0, 1], lowest])
+    shift[2] = _lowest_point(body, drive, clip.n_frames, max(1, round(clip.fps / settings.floor_sample_fps)))
+    start = drive(np.array([0]))[1][0]
+    shift[:2] = start[:2]
 
     provenance = {"path": str(path), "format": "bvh", "hash": _file_hash(path), "skeleton_family": mapping.family,
                   "metres_per_unit": float(mpu), "up_axis": up_axis, "rest_frame": k, "root_scale": float(root_scale)}
     logger.info("%s: %s skeleton, %.4g m/unit, up %s, body height %.3f m, root scale %.3f", path,
                 mapping.family, mpu, up_axis, body.height, root_scale)
-    return anny_surface_motion(body, L, root, fps=clip.fps, provenance=provenance)
+    return lazy_anny_surface_motion(body, drive, clip.n_frames, fps=clip.fps, provenance=provenance)
 
 
 __all__ = ["DIRECTION_CHILD", "BvhDriveSettings", "bvh_surface_motion", "drive_arrays", "fit_body_to_legs", "rest_alignment"]
