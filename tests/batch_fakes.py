@@ -3,7 +3,7 @@
 They read the source with the real readers (:func:`umr_pin.batch.pipeline.load_source`, so a corrupt
 file fails as it would in the real pipeline) and write a small :class:`RetargetResult` whose ``qpos``
 is a function of the source frames.  Test knobs travel in ``settings["fake"]`` (so they also enter the
-settings hash): ``log`` (a file each call appends ``<clip name> <pid> <id(correspondence)>`` to), ``sleep`` (seconds),
+settings hash): ``log`` (a file each call appends ``<clip name> <pid> <id(correspondence)> <OPENBLAS_NUM_THREADS>`` to), ``sleep`` (seconds),
 ``work`` (CPU-bound iterations), ``crash_on`` (file name whose worker kills itself).
 """
 
@@ -13,6 +13,7 @@ import os
 import signal
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,7 +28,8 @@ def _log(settings: dict, input_path: Path, correspondence) -> None:
     if log:
         fd = os.open(log, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
-            os.write(fd, f"{input_path.name} {os.getpid()} {id(correspondence)}\n".encode())
+            threads = os.environ.get("OPENBLAS_NUM_THREADS", "-")
+            os.write(fd, f"{input_path.name} {os.getpid()} {id(correspondence)} {threads}\n".encode())
         finally:
             os.close(fd)
 
@@ -64,15 +66,6 @@ def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence)
                    source_path=str(input_path), source_format=fmt,
                    settings_json="{}").save(out_path)
     return {"frames": len(ids)}
-
-
-def cpu_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
-    """CPU-bound fake for the throughput benchmark: no source reading, ``settings['fake']['work']`` iterations."""
-    _burn(int(settings.get("fake", {}).get("work", 2000)))
-    qpos = np.zeros((4, 9))
-    qpos[:, 6] = 1.0
-    RetargetResult(qpos=qpos, joint_names=JOINTS, fps=30.0, robot_id=str(robot)).save(out_path)
-    return {"frames": 4}
 
 
 def no_output_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
@@ -113,9 +106,18 @@ def write_tiny_urdf(path: Path) -> Path:
     return path
 
 
-def read_log(path: Path) -> list[tuple[str, int, int]]:
-    """(clip file name, pid, id of the correspondence object) of every call logged by :func:`fake_pipeline`."""
+class Call(NamedTuple):
+    """One logged call of :func:`fake_pipeline`."""
+
+    clip: str  # source file name
+    pid: int
+    correspondence: int  # id() of the correspondence object the call received
+    threads: str  # OPENBLAS_NUM_THREADS seen by the worker ("-" when unset)
+
+
+def read_log(path: Path) -> list[Call]:
+    """Every call logged by :func:`fake_pipeline`, in order."""
     if not path.is_file():
         return []
     rows = [line.split() for line in path.read_text().splitlines()]
-    return [(r[0], int(r[1]), int(r[2])) for r in rows]
+    return [Call(r[0], int(r[1]), int(r[2]), r[3]) for r in rows]

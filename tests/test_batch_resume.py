@@ -47,7 +47,7 @@ def test_sigkill_mid_batch_then_restart(tmp_path):
     assert _finished(out) == kept, "a worker kept writing after its batch was killed"
     interrupted = json.loads((out / "batch_summary.json").read_text())  # valid JSON: written atomically
     assert not interrupted["finished"] and len(interrupted["clips"]) == N_CLIPS
-    calls_before = [n for n, _, _ in read_log(log)]
+    calls_before = [c.clip for c in read_log(log)]
 
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -58,7 +58,7 @@ def test_sigkill_mid_batch_then_restart(tmp_path):
     assert all(s == "ok" for n, s in status.items() if n not in kept)
     after = _finished(out)
     assert len(after) == N_CLIPS and {n: after[n] for n in kept} == kept  # finished files untouched
-    calls = [n for n, _, _ in read_log(log)]
+    calls = [c.clip for c in read_log(log)]
     for name in kept:  # computed exactly once, before the kill
         src = name.replace("_tiny.npz", ".bvh")
         assert calls.count(src) == 1 and calls_before.count(src) == 1

@@ -44,6 +44,7 @@ def test_one_corrupt_clip_fails_the_others_finish(setup, tmp_path):
     corr = tmp_path / "corr.npz"
     save_correspondence(corr, {"marker": np.array([3.0])}, key="k1")
     plan = _plan(setup, correspondence=corr)
+    blas_before = os.environ.get("OPENBLAS_NUM_THREADS")
     report = run_batch(plan, LocalExecutor(workers=2), progress=False)
     assert report.exit_code == 1
     summary = read_summary(out / "batch_summary.json")
@@ -61,16 +62,18 @@ def test_one_corrupt_clip_fails_the_others_finish(setup, tmp_path):
         np.testing.assert_allclose(res.qpos[:, 7], 3.0)  # the shared correspondence reached every clip
     # the correspondence was loaded once per worker: one object per process, whatever the clip count
     per_pid = defaultdict(set)
-    for _, pid, obj in read_log(log):
-        per_pid[pid].add(obj)
+    for call in read_log(log):
+        per_pid[call.pid].add(call.correspondence)
     assert all(len(ids) == 1 for ids in per_pid.values())
     assert os.getpid() not in per_pid  # clips ran in worker processes
+    assert {c.threads for c in read_log(log)} == {"1"}  # one BLAS thread per worker...
+    assert os.environ.get("OPENBLAS_NUM_THREADS") == blas_before  # ...without changing this process
 
 
 def test_skip_by_hash_touching_a_setting_or_a_file_reruns(setup):
     motions, robot, out, log = setup
     assert run_batch(_plan(setup), LocalExecutor(workers=2), progress=False).exit_code == 0
-    assert sorted(n for n, _, _ in read_log(log)) == ["c0.bvh", "c1.bvh", "c2.bvh"]
+    assert sorted(c.clip for c in read_log(log)) == ["c0.bvh", "c1.bvh", "c2.bvh"]
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("*.npz")}
 
     report = run_batch(_plan(setup), LocalExecutor(workers=2), progress=False)  # nothing changed

@@ -5,6 +5,12 @@ forked copies of the parent's threads, torch state or open files), :func:`umr_pi
 as initializer (the shared correspondence is loaded once per worker), at most ``workers`` clips in
 flight, outcomes handed back as they complete.
 
+Threads: each worker's OpenMP/BLAS pools (numpy, torch) are capped at ``threads`` (default 1), so
+``workers`` processes on ``workers`` cores do not oversubscribe them.  The caps are environment
+variables read when those libraries load, i.e. while a spawned worker starts: they are set in this
+process's environment while the pool runs and restored afterwards (spawn copies the environment; a
+library that is already loaded here is not affected).
+
 A worker that dies (segfault, out-of-memory kill) breaks the whole pool.  The clips that were in flight
 are then *suspects*: each is re-run alone in a fresh pool, so the clip that kills its worker again is
 marked failed ("worker process died") and the innocent ones finish; the others continue afterwards.
@@ -12,6 +18,7 @@ marked failed ("worker process died") and the innocent ones finish; the others c
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -19,7 +26,7 @@ from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 from umr_pin.batch.jobs import STATUS_FAILED, BatchContext, ClipJob, ClipOutcome
 from umr_pin.batch.worker import init_worker, run_clip
@@ -28,6 +35,26 @@ from umr_pin.errors import ConfigError
 log = logging.getLogger(__name__)
 
 OnOutcome = Callable[[ClipOutcome], None]
+#: Environment variables that size the thread pools of OpenMP, OpenBLAS, MKL (numpy, scipy, torch).
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _thread_caps(threads: int | None) -> Iterator[None]:
+    """Set :data:`THREAD_VARS` to ``threads`` for the spawned workers, restore them afterwards."""
+    if not threads:
+        yield
+        return
+    saved = {v: os.environ.get(v) for v in THREAD_VARS}
+    os.environ.update({v: str(int(threads)) for v in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
 
 
 @dataclass(frozen=True)
@@ -46,6 +73,10 @@ class LocalExecutor:
         """Run every job; call ``on_outcome`` (in this process) once per job as it completes."""
         queue = deque(jobs)
         suspects: deque[ClipJob] = deque()
+        with _thread_caps(self.threads):
+            self._run_all(queue, suspects, context, on_outcome)
+
+    def _run_all(self, queue: deque, suspects: deque, context: BatchContext, on_outcome: OnOutcome) -> None:
         while queue or suspects:
             alone = bool(suspects)
             source = suspects if alone else queue
@@ -76,7 +107,7 @@ class LocalExecutor:
                   alone: bool) -> list[ClipJob]:
         """Drain ``source`` through one pool (``width`` in flight); returns the in-flight jobs of a broken pool."""
         pool = ProcessPoolExecutor(max_workers=width, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=init_worker, initargs=(context, os.getpid(), self.threads))
+                                   initializer=init_worker, initargs=(context, os.getpid()))
         in_flight: dict[Future, ClipJob] = {}
         try:
             while source or in_flight:

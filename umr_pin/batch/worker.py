@@ -6,8 +6,7 @@ move it onto the output path atomically (:func:`umr_pin.batch.skip.stamp_and_pub
 path therefore holds either nothing, an older result, or the whole new stamped result.
 
 Per worker process: :func:`init_worker` (the ``ProcessPoolExecutor`` initializer) loads the shared
-correspondence once, limits the threads of libraries loaded later, and asks Linux to kill the worker
-when the batch process dies (so a SIGKILLed batch leaves no worker writing behind it).
+correspondence once and asks Linux to kill the worker when the batch process dies (so a SIGKILLed batch leaves no worker writing behind it).
 """
 
 from __future__ import annotations
@@ -36,7 +35,6 @@ STAGING_SUFFIX = ".staging.npz"
 #: Lines of traceback kept in the summary for an unexpected exception.
 TRACEBACK_LINES = 12
 _PR_SET_PDEATHSIG = 1
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 # Per-process state of a worker: the correspondence loaded once by init_worker, keyed by its path.  A module
 # variable is the standard way to hand initializer results to the tasks of a ProcessPoolExecutor.
@@ -87,14 +85,9 @@ def _die_with_parent(parent_pid: int | None) -> None:
         os._exit(1)
 
 
-def init_worker(context: BatchContext, parent_pid: int | None = None, threads: int | None = 1) -> None:
-    """ProcessPoolExecutor initializer: one correspondence load per worker, thread limits, parent-death signal."""
+def init_worker(context: BatchContext, parent_pid: int | None = None) -> None:
+    """ProcessPoolExecutor initializer: parent-death signal, then one correspondence load per worker."""
     _die_with_parent(parent_pid)
-    if threads:
-        for var in _THREAD_VARS:  # libraries imported after this point (torch, ...) read them
-            os.environ[var] = str(threads)
-        if "torch" in sys.modules:
-            sys.modules["torch"].set_num_threads(threads)
     key = str(context.correspondence_path)
     if key not in _loaded:
         _loaded[key] = load_correspondence(context.correspondence_path)
