@@ -45,4 +45,4 @@ if __name__ == "__main__":
     cols = list(rows[0])
     print("  ".join(f"{c:>9s}" for c in cols))
     for r in rows:
-        print("  ".join(f"{str(r[c]):>9s}" for c in cols))
+        print("  ".join(f"{r[c]!s:>9s}" for c in cols))

@@ -71,3 +71,22 @@ def g1_urdf() -> tuple[str, list[str]]:
     if not urdf.is_file():
         pytest.skip("example-robot-data G1 URDF not installed")
     return str(urdf), [str(share)]
+
+
+@pytest.fixture(scope="session")
+def registry_robot():
+    """``registry_robot(id)`` -> RobotModel of a registry robot, loaded once per test session.
+
+    Loading reads the meshes (0.3-7 s per robot); files that only read a model can share it.
+    Do not mutate the model you get (copy configurations before changing them).
+    """
+    from umr_pin.robot import RobotModel
+
+    cache = {}
+
+    def get(rid: str):
+        if rid not in cache:
+            cache[rid] = RobotModel.load(rid)
+        return cache[rid]
+
+    return get

@@ -8,6 +8,7 @@ are needed; a one-armed stick figure checks the error.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import re
 import xml.etree.ElementTree as ET
 
@@ -69,7 +70,7 @@ def _neutral_positions(robot):
 def _is_path(model, names):
     """Each joint's parent is the previous joint of the chain."""
     ids = [model.getJointId(n) for n in names]
-    return all(model.parents[b] == a for a, b in zip(ids[:-1], ids[1:]))
+    return all(model.parents[b] == a for a, b in itertools.pairwise(ids))
 
 
 @pytest.mark.parametrize("rid", list_ids())

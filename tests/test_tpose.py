@@ -16,21 +16,22 @@ import pytest
 from umr_pin.errors import InputError
 from umr_pin.robot import RobotModel, list_ids, resolve
 from umr_pin.robot.limbs import find_limbs
-from umr_pin.robot.tpose import (TPoseSettings, _residual, _subtree_ids, build_targets, hand_frame,
-                                 solve_tpose, thigh_top, tpose_report)
+from umr_pin.robot.tpose import (
+    TPoseSettings,
+    _residual,
+    _subtree_ids,
+    build_targets,
+    hand_frame,
+    solve_tpose,
+    thigh_top,
+    tpose_report,
+)
 
 
 @pytest.fixture(scope="module")
-def robots():
-    """Registry robots loaded once per module (lazily: ``-k`` only loads what it needs)."""
-    cache = {}
-
-    def get(rid):
-        if rid not in cache:
-            cache[rid] = RobotModel.load(rid)
-        return cache[rid]
-
-    return get
+def robots(registry_robot):
+    """Registry robots, loaded lazily once per session (``-k`` only loads what it needs)."""
+    return registry_robot
 
 
 def _elevation(v):
@@ -180,7 +181,7 @@ def test_unreachable_tpose_is_refused(tmp_path):
                    "left_shoulder_roll_joint = [-0.2, 0.2]\nright_shoulder_roll_joint = [-0.2, 0.2]\n")
     robot = RobotModel.load(cfg)
     with pytest.raises(InputError, match=r"g1_stiff\.toml: no T-pose is reachable.*left_arm"):
-        robot.tpose
+        _ = robot.tpose
     # the same robot with free shoulders is accepted (the error comes from the limits)
     cfg.write_text('id = "g1_free"\n[description]\nfile = "g1.urdf"\n')
     q = RobotModel.load(cfg).tpose
@@ -206,3 +207,28 @@ def test_arm_targets_point_sideways(robots):
                 assert arm.side * off[1] > 0.05
                 seen += 1
     assert seen == 6  # elbow, wrist and hand of each arm
+
+
+@pytest.mark.parametrize("rid", ["talos", "simple_humanoid"])
+def test_no_new_self_collision(robots, rid):
+    """The coal check (convex hulls) finds no link pair overlapping in the T-pose that was apart in neutral.
+
+    (Two robots whose hulls build fast; iCub fails this because its Y_UP DAE meshes are loaded
+    rotated, see robots/README.md.)
+    """
+    from umr_pin.robot.collision import CollisionSet
+    from umr_pin.robot.tpose import tpose_self_collisions
+
+    robot = robots(rid)
+    cs = CollisionSet(robot, q_reference=robot.neutral())
+    assert tpose_self_collisions(robot, collision_set=cs) == []
+    # and the check can fail: the first three arm joints at their limits (left at the lower, right at
+    # the upper ones) swing the arms into the body
+    limbs = find_limbs(robot)
+    q = robot.neutral()
+    for arm in limbs.arms:
+        for name in arm.joints[:3]:
+            i = robot.joint_index(name)
+            q[7 + i] = robot.lower[i] if arm.side > 0 else robot.upper[i]
+    hits = tpose_self_collisions(robot, q, collision_set=cs)
+    assert hits and all(phi < 0 for _, _, phi in hits)

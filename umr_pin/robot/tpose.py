@@ -6,7 +6,9 @@ kept fixed; the other joints solve a weighted least-squares problem within their
 
 * arms (side s = +1 left, -1 right, d = s * e_y): with S, E, W, H the shoulder, elbow, wrist and
   hand points at the start configuration q0 (neutral + registry values),
-  ``E* = S + |E - S| d``, ``W* = E* + |W - E| d``, ``H* = W* + |H - W| d`` (position tasks, metres);
+  ``E* = S + |E - S| d``, ``W* = E* + |W - E| d`` (position tasks, metres, the vertical error
+  weighted :attr:`TPoseSettings.arm_vertical_weight` times the horizontal one) and the hand at
+  shoulder height, ``H*_z = S_z`` (only z: a hand mounted off the forearm line stays so);
 * legs (Hip = the last hip joint, see :func:`thigh_top`): the knee and ankle keep their q0
   positions when the q0 leg is already straight (thigh and shin within
   :attr:`TPoseSettings.straight_leg_deg` of -z), else ``K* = Hip - |K - Hip| e_z``,
@@ -19,7 +21,7 @@ kept fixed; the other joints solve a weighted least-squares problem within their
 
 The solver is placo (``placo.KinematicsSolver``: soft tasks, hard joint limits, one QP per step) on
 the URDF with its geometry stripped (placo then loads in milliseconds and needs no mesh paths).  An
-MJCF robot, or a URDF placo cannot read, uses :func:`_solve_dls`: projected damped Gauss-Newton on
+MJCF robot, or a URDF placo cannot read, uses :func:`_solve_dls`: scipy's bounded least squares on
 the same residuals with Pinocchio Jacobians (placo only reads URDF, hence the fallback).
 
 Afterwards the robot is moved vertically so its lowest point is at z = 0 (lowest geometry vertex,
@@ -31,6 +33,7 @@ the pose misses the T-pose tolerances (e.g. the joint limits forbid raising the 
 from __future__ import annotations
 
 import functools
+import itertools
 import logging
 import time
 import xml.etree.ElementTree as ET
@@ -78,7 +81,7 @@ class TPoseSettings:
     step_tolerance: float = 1e-7
     orientation_weight: float = 0.3
     arm_vertical_weight: float = 3.0
-    posture_weight: float = 1e-3
+    posture_weight: float = 1e-2
     damping: float = 1e-4
     straight_leg_deg: float = 10.0
     max_segment_deg: float = 15.0
@@ -98,15 +101,15 @@ class TPoseTargets:
 
     Attributes:
         q0: (nq,) start configuration: neutral root, registry joints set, others neutral.
-        positions: (frame name, target (3,), vertical weight) position tasks; the z error is
-            weighted by the vertical weight, x and y by 1 (arms: height matters most).
+        positions: (frame name, target (3,), axis weights (3,)) position tasks: the error on
+            x, y, z is multiplied by the weights (arms weigh height most; the hand only by height).
         orientations: (frame name, target rotation (3, 3)) orientation tasks.
         fixed: registry joints and their values (not solved).
         posture: free joint name -> neutral value.
     """
 
     q0: np.ndarray
-    positions: tuple[tuple[str, np.ndarray, float], ...]
+    positions: tuple[tuple[str, np.ndarray, np.ndarray], ...]
     orientations: tuple[tuple[str, np.ndarray], ...]
     fixed: dict[str, float] = field(default_factory=dict)
     posture: dict[str, float] = field(default_factory=dict)
@@ -229,9 +232,13 @@ def build_targets(robot, limbs: Limbs, settings: TPoseSettings = TPoseSettings()
         hand = hand_frame(robot, arm)
         keys += [hand] if hand else []
         target = p(keys[0])
-        for a, b in zip(keys[:-1], keys[1:]):
+        for a, b in itertools.pairwise(keys):
             target = target + np.linalg.norm(p(b) - p(a)) * d
-            positions.append((b, target, settings.arm_vertical_weight))
+            wz = settings.arm_vertical_weight
+            # the hand only at shoulder height: its offset from the forearm line (a gripper mounted
+            # in front of the wrist) is the robot's own, forcing it onto the line twists the wrist
+            weights = np.array([0.0, 0.0, wz] if b == hand else [1.0, 1.0, wz])
+            positions.append((b, target, weights))
     for leg in limbs.legs:
         keys = [thigh_top(robot, leg)] + ([leg.middle] if leg.middle else []) + [leg.end]
         pts = [p(k) for k in keys]
@@ -240,7 +247,7 @@ def build_targets(robot, limbs: Limbs, settings: TPoseSettings = TPoseSettings()
         target = pts[0]
         for k, s in zip(keys[1:], seg):
             target = pts[keys.index(k)] if straight else target - np.linalg.norm(s) * UP
-            positions.append((k, target, 1.0))
+            positions.append((k, target, np.ones(3)))
         orientations.append((leg.end_link, np.array(data.oMf[model.getFrameId(leg.end_link)].rotation)))
     fixed = {n: float(q0[ROOT_NQ + robot.joint_index(n)]) for n in robot.spec.tpose}
     for chain in (limbs.torso, limbs.head):  # upright torso, head up: kept at their q0 values
@@ -295,12 +302,16 @@ def _solve_placo(robot, targets: TPoseTargets, settings: TPoseSettings) -> tuple
     solver.enable_velocity_limits(False)
     for name in targets.fixed:
         solver.mask_dof(name)
-    for k, (frame, p, wz) in enumerate(targets.positions):
-        solver.add_position_task(frame, np.asarray(p)).configure(f"pos{k}", "soft", 1.0)
-        if wz != 1.0:  # extra z-only task: total z weight wz^2
+    for k, (frame, p, w) in enumerate(targets.positions):
+        # placo weights a task's squared error: w_xy^2 on a full task (build_targets gives x and y the
+        # same weight), plus a z-only task for the rest of the z weight
+        wxy, wz = float(w[0]), float(w[2])
+        if wxy > 0:
+            solver.add_position_task(frame, np.asarray(p)).configure(f"pos{k}", "soft", wxy ** 2)
+        if wz ** 2 > wxy ** 2:
             tz = solver.add_position_task(frame, np.asarray(p))
             tz.mask.set_axises("z")
-            tz.configure(f"posz{k}", "soft", wz ** 2 - 1.0)
+            tz.configure(f"posz{k}", "soft", wz ** 2 - wxy ** 2)
     for k, (frame, R) in enumerate(targets.orientations):
         solver.add_orientation_task(frame, np.asarray(R)).configure(f"ori{k}", "soft", settings.orientation_weight ** 2)
     if targets.posture:
@@ -328,7 +339,7 @@ def _residual(robot, targets: TPoseTargets, settings: TPoseSettings, q: np.ndarr
               with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Stacked weighted residual r and its Jacobian J (rows, nv) of the T-pose tasks at ``q``.
 
-    Position rows ``diag(1, 1, w_z) (p_f(q) - p*)`` with J the frame's LOCAL_WORLD_ALIGNED linear Jacobian;
+    Position rows ``diag(w) (p_f(q) - p*)`` with J the frame's LOCAL_WORLD_ALIGNED linear Jacobian;
     orientation rows ``w * log3(R*^T R_f(q))`` with J ~ w * the LOCAL angular Jacobian (the
     Jacobian of log3 is taken as identity, exact at the solution); posture rows ``w (q_j - q*_j)``.
     """
@@ -339,9 +350,8 @@ def _residual(robot, targets: TPoseTargets, settings: TPoseSettings, q: np.ndarr
         pin.forwardKinematics(model, data, q)
     pin.updateFramePlacements(model, data)
     rows, jac = [], []
-    for frame, p, wz in targets.positions:
+    for frame, p, w3 in targets.positions:
         fid = _frame(model, frame)
-        w3 = np.array([1.0, 1.0, wz])
         rows.append(w3 * (data.oMf[fid].translation - p))
         if with_jacobian:
             jac.append(w3[:, None] * pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3])
@@ -364,27 +374,34 @@ def _residual(robot, targets: TPoseTargets, settings: TPoseSettings, q: np.ndarr
 
 
 def _solve_dls(robot, targets: TPoseTargets, settings: TPoseSettings) -> tuple[np.ndarray, int]:
-    """Projected damped Gauss-Newton on :func:`_residual` (root and registry joints fixed).
+    """Bounded least squares on :func:`_residual` over the free joints (root and fixed joints held).
 
-    Step ``dq = -(J^T J + lambda I)^-1 J^T r`` over the free joints, then clamped to the limits.
+    ``scipy.optimize.least_squares`` (trust-region reflective, joint limits as bounds, the
+    Pinocchio Jacobian of :func:`_residual`): the same problem placo solves, with the limits
+    handled exactly instead of by clamping.  Returns (q (nq,), Jacobian evaluations).
     """
+    from scipy.optimize import least_squares
+
     data = robot.model.createData()
-    q = np.array(targets.q0, dtype=float, copy=True)
     free = np.array([i for i, n in enumerate(robot.joint_names) if n not in targets.fixed], dtype=int)
-    steps = 0
-    for steps in range(1, settings.iterations + 1):
-        r, J = _residual(robot, targets, settings, q, data)
-        Jf = J[:, 6 + free]
-        H = Jf.T @ Jf + settings.damping * np.eye(len(free))
-        dq = -np.linalg.solve(H, Jf.T @ r)
-        new = q.copy()
-        new[ROOT_NQ + free] += dq
-        new = _clip_free(robot, new, targets.fixed)
-        done = np.max(np.abs(new - q)) < settings.step_tolerance
-        q = new
-        if done:
-            break
-    return q, steps
+    base = np.array(targets.q0, dtype=float, copy=True)
+    lo, hi = robot.lower[free], robot.upper[free]
+
+    def full(x):
+        q = base.copy()
+        q[ROOT_NQ + free] = x
+        return q
+
+    def fun(x):
+        return _residual(robot, targets, settings, full(x), data, with_jacobian=False)[0]
+
+    def jac(x):
+        return _residual(robot, targets, settings, full(x), data)[1][:, 6 + free]
+
+    x0 = np.clip(base[ROOT_NQ + free], lo, hi)
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+                        xtol=settings.step_tolerance, ftol=1e-12, gtol=1e-12, max_nfev=settings.iterations)
+    return _clip_free(robot, full(sol.x), targets.fixed), int(sol.njev or sol.nfev)
 
 
 # ------------------------------------------------------------------------------- measurements
@@ -505,6 +522,31 @@ def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None)
     out["torso_tilt_deg"] = tilt(limbs.torso.end_link)
     out["head_tilt_deg"] = tilt(limbs.head.end_link) if limbs.head is not None else 0.0
     return out
+
+
+def tpose_self_collisions(robot, q: np.ndarray | None = None, collision_set=None) -> list[tuple[str, str, float]]:
+    """Link pairs that overlap at ``q`` (default ``robot.tpose``) but not in the neutral pose.
+
+    The exact check with :class:`umr_pin.robot.collision.CollisionSet` (convex hulls, coal signed
+    distances; pairs touching in the neutral pose and adjacent links are not checked).  It is not
+    part of :func:`tpose_configuration` because building the hulls costs 0.2-3 s per robot, more
+    than the T-pose itself; the solver's own check is the vertex clearance of the forearms and
+    hands in :func:`tpose_report`.
+
+    Args:
+        collision_set: a ``CollisionSet(robot, q_reference=robot.neutral())`` to reuse (built if None).
+
+    Returns:
+        [(link_a, link_b, signed distance (m, < 0))], deepest first.
+    """
+    from umr_pin.robot.collision import CollisionSet
+
+    q = robot.tpose if q is None else np.asarray(q, dtype=float)
+    cs = CollisionSet(robot, q_reference=robot.neutral()) if collision_set is None else collision_set
+    sd = cs.self_distances(q, threshold=0.0)
+    out = [(cs.objects[a].link_name, cs.objects[b].link_name, float(phi))
+           for (a, b), phi in zip(sd.pairs, sd.phi) if phi < 0.0]
+    return sorted(out, key=lambda t: t[2])
 
 
 def tpose_problems(report: dict, limbs: Limbs, settings: TPoseSettings = TPoseSettings()) -> list[str]:
