@@ -18,10 +18,20 @@ def test_view_directions_are_the_26_grid_directions_axis_first():
 
 
 def test_ray_casting_uses_embree():
+    from embreex.rtcore_scene import EmbreeScene
     from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    from umr_pin.robot.exterior import _OcclusionScene
 
     box = trimesh.creation.box()
     assert isinstance(ray_intersector(box.vertices, box.faces), RayMeshIntersector)
+    scene = _OcclusionScene(box.vertices, box.faces)
+    assert isinstance(scene.scene, EmbreeScene)
+    # occlusion queries: a ray through the box is blocked, one beside it or too short is not
+    o = np.array([[-2.0, 0.0, 0.0], [-2.0, 2.0, 0.0], [-2.0, 0.0, 0.0]])
+    blocked = np.concatenate([scene.occluded(o[:2], np.array([1.0, 0.0, 0.0]), 10.0),
+                              scene.occluded(o[2:], np.array([1.0, 0.0, 0.0]), 1.0)])
+    np.testing.assert_array_equal(blocked, [True, False, False])
 
 
 def _shells():

@@ -53,7 +53,7 @@ import trimesh
 
 from umr_pin.correspondence.sampling import MIN_FACE_AREA, farthest_point_sampling, sample_surface
 from umr_pin.errors import InputError
-from umr_pin.robot.exterior import exterior_faces, ray_intersector
+from umr_pin.robot.exterior import exterior_faces
 from umr_pin.robot.meshes import geometry_mesh
 
 log = logging.getLogger(__name__)
@@ -309,9 +309,8 @@ class RobotSurface:
 
 def _placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotations (N, 3, 3) and origins (N, 3) of ``data.oMi`` for each entry of ``joint_ids``."""
-    uniq, inv = np.unique(np.asarray(joint_ids, dtype=np.int64), return_inverse=True)
-    H = np.stack([data.oMi[int(j)].homogeneous for j in uniq])
-    return H[inv, :3, :3], H[inv, :3, 3]
+    H = np.array([M.homogeneous for M in data.oMi])[np.asarray(joint_ids, dtype=np.int64)]
+    return H[:, :3, :3], H[:, :3, 3]
 
 
 def _combine(parts: dict[int, list[LinkPart]]):
@@ -341,11 +340,11 @@ def _merge_per_link(local: np.ndarray, faces: np.ndarray, face_joint: np.ndarray
     """Merge coincident vertices of the same link: ``(unique local vertices (U, 3), faces (F, 3))``."""
     vj = np.zeros(len(local), dtype=np.int64)
     vj[faces.ravel()] = np.repeat(face_joint, 3)
-    used = np.unique(faces.ravel())
+    used = np.flatnonzero(np.bincount(faces.ravel(), minlength=len(local)))
     key = np.column_stack([vj[used], np.round(local[used] / MERGE_TOLERANCE).astype(np.int64)])
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    first, inverse = trimesh.grouping.unique_rows(key)  # row hashing: 5x faster than np.unique(axis=0)
     remap = np.full(len(local), -1, dtype=np.int64)
-    remap[used] = inverse.ravel()
+    remap[used] = np.asarray(inverse).ravel()
     return local[used[first]], remap[faces]
 
 
@@ -444,15 +443,17 @@ def _build_surface(robot, n_points: int, seed: int, q: np.ndarray, oversample: i
     keep = area > MIN_FACE_AREA
     raw_area = float(area.sum())
     t1 = time.perf_counter()
-    ext = exterior_faces(world, faces[keep], intersector=ray_intersector(world, faces[keep]))
+    ext = exterior_faces(world, faces[keep])
     t2 = time.perf_counter()
     sel = np.flatnonzero(keep)[ext.mask]
     ef = faces[sel].copy()
     flip = ext.outward[ext.mask] < 0
     ef[flip] = ef[flip][:, [0, 2, 1]]
     # compact the vertex table to the exterior faces
-    used, ef = np.unique(ef, return_inverse=True)
-    ef = ef.reshape(-1, 3)
+    used = np.flatnonzero(np.bincount(ef.ravel(), minlength=len(world)))
+    remap = np.full(len(world), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    ef = remap[ef]
     world, local, vjoint = world[used], local[used], vjoint[used]
     fjoint, fsrc, fgeom, flink = fjoint[sel], fsrc[sel], fgeom[sel], flink[sel]
     ext_area = float(area[sel].sum())
