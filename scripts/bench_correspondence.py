@@ -97,6 +97,21 @@ def bench_training(n: int = 4096, steps: int = 500, threads: int = 1, train_huma
             "normalized_chamfer": normalized_chamfer(out, rp, 1.0), "coverage": coverage(rp, out, 1.0)}
 
 
+def bench_step(n: int = 4096, steps: int = 20, threads: int = 1) -> dict:
+    """CPU time per training step, exact sparse max-pool backward against the dense one (same answer)."""
+    human = stick_figure()
+    hs = sample_even(human.vertices, human.faces, n, 1000)
+    rs = sample_even(human.vertices * [0.8, 0.8, 0.75], human.faces, n, 9000)
+    nb = geodesic_knn(human.vertices, human.faces, hs.points, hs.face_ids)
+    out = {}
+    train_correspondence(hs.points, rs.points, nb, TrainSettings(steps=2, num_threads=threads), progress=False)
+    for sparse in (True, False):
+        settings = TrainSettings(steps=steps, num_threads=threads, sparse_backward=sparse)
+        _, w, c = _timed(lambda: train_correspondence(hs.points, rs.points, nb, settings, progress=False))
+        out["sparse" if sparse else "dense"] = {"wall_ms": round(1e3 * w / steps, 1), "cpu_ms": round(1e3 * c / steps, 1)}
+    return out
+
+
 def _real_pair(n: int = 4096):
     """Anny's default T-pose body and the G1 exterior surface (both need their caches/packages)."""
     from umr_pin.correspondence import CanonicalFrame, pelvis_center_from_segments, point_labels
@@ -137,14 +152,15 @@ def _segment_shares(slot_labels, robot, surf, points_world) -> dict:
     return out
 
 
-def bench_real(steps: tuple[int, ...] = (500, 150), threads: int = 1, lr: float = 1e-3,
+def bench_real(schedules: tuple[tuple[int, float], ...] = ((500, 1e-3), (100, 3e-3)), threads: int = 1,
                train_human: bool = False) -> list[dict]:
-    """Anny -> G1 at N = 4096: geodesic time on the 13.7k-vertex body, training time and quality per schedule."""
+    """Anny -> G1 at N = 4096: geodesic time on the 13.7k-vertex body, training time and quality per
+    schedule ``(steps, lr)`` (all schedules in one process, on the same samples)."""
     body, hs, hf, slot_labels, robot, surf, rf = _real_pair()
     nb, wg, cg = _timed(lambda: geodesic_knn(body.template, body.faces, hs.points, hs.face_ids))
     hp, rp = hf.to_canonical(hs.points), rf.to_canonical(surf.points)
     rows = [{"geodesic_vertices": len(body.template), "geodesic_wall": wg, "geodesic_cpu": cg}]
-    for st in steps:
+    for st, lr in schedules:
         settings = TrainSettings(steps=st, num_threads=threads, lr=lr, train_human=train_human)
         (out, hist), w, c = _timed(lambda: train_correspondence(hp, rp, nb, settings, progress=False))
         world = rf.from_canonical(out)
@@ -164,8 +180,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--human", action="store_true", help="also train the human (reference batch 2)")
-    ap.add_argument("--only", choices=["sampling", "geodesic", "training", "real"], default=None)
-    ap.add_argument("--real-steps", default="500,150", help="schedules (steps) for --only real")
+    ap.add_argument("--only", choices=["sampling", "geodesic", "training", "step", "real"], default=None)
+    ap.add_argument("--real", default="500@1e-3,100@3e-3", help="schedules steps@lr for --only real")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     if args.only in (None, "sampling"):
@@ -174,8 +190,11 @@ def main() -> None:
         print("geodesic", bench_geodesic())
     if args.only in (None, "training"):
         print("training", bench_training(steps=args.steps, threads=args.threads, train_human=args.human, lr=args.lr))
+    if args.only in (None, "step"):
+        print("step", bench_step(threads=args.threads))
     if args.only == "real":
-        print("real", bench_real(tuple(int(s) for s in args.real_steps.split(",")), args.threads, args.lr, args.human))
+        schedules = tuple((int(a), float(b)) for a, b in (x.split("@") for x in args.real.split(",")))
+        print("real", bench_real(schedules, args.threads, args.human))
 
 
 if __name__ == "__main__":

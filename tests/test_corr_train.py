@@ -85,3 +85,14 @@ def test_bad_settings_and_inputs_are_rejected(pair):
         train_correspondence(human, robot, nb[:10], TrainSettings(steps=1), progress=False)
     with pytest.raises(InputError):
         train_correspondence(human[:, :2], robot, nb, TrainSettings(steps=1), progress=False)
+
+
+def test_fast_schedule_and_edge_list_input(pair):
+    human, robot, nb = pair
+    fast = TrainSettings.fast(num_points=N)
+    assert fast.steps < TrainSettings().steps and fast.num_points == N
+    pairs = np.stack([np.repeat(np.arange(N), nb.shape[1]), nb.ravel()], 1)
+    s = TrainSettings(num_points=N, steps=3)
+    a, _ = train_correspondence(human, robot, nb, s, progress=False)
+    b, _ = train_correspondence(human, robot, pairs, s, progress=False)
+    np.testing.assert_array_equal(a, b)

@@ -12,8 +12,9 @@ the human's own reconstruction is only a regulariser (the decoder must also map 
 back to a near-zero residual) and its output replaces the template as the human slots. Its
 ``robot2smpl_only`` mode trains the robot alone and keeps the template as the human slots. We default
 to the robot alone (``train_human=False``): the human slots then stay exactly on the human surface,
-the edge term already regularises the warp, and each step costs half. ``train_human=True``
-reproduces the reference mode (batch 2).
+the edge term already regularises the warp, and a step is cheaper (Anny -> G1, 150 steps: normalised
+Chamfer 0.00704 with the human against 0.00684 without, the same link shares, 193 against 112 ms CPU a
+step). ``train_human=True`` reproduces the reference mode (batch 2).
 
 Determinism. Weights are initialised under ``torch.random.fork_rng`` with ``manual_seed(seed)``, and
 augmentation draws from a private ``torch.Generator``, so the caller's global random state is
@@ -22,9 +23,14 @@ neither used nor changed. CPU kernels are reproducible bit for bit for a fixed n
 thread is faster than two as soon as other work runs (measured 0.3 s against 1.8 s a step at load 6:
 OpenMP threads spin-wait for a busy core); raise it only on idle cores.
 
-Speed (measured, see ``scripts/bench_correspondence.py``): at N = 4096 on 2 cores a step costs about
-60-80 ms thanks to the exact sparse max-pool backward (:mod:`.network`), a fused AdamW and
-k-d-tree neighbour queries; the dense reference step costs about 3-4 times more.
+Speed and schedule (measured with ``scripts/bench_correspondence.py``, Anny body -> G1, N = 4096, one
+thread): a step costs about 112 ms of CPU (193 ms with ``train_human``), thanks to the exact sparse
+max-pool backward (:mod:`.network`), a fused AdamW, the Laplacian edge term and k-d-tree neighbours.
+Schedules (same samples, one process; normalised Chamfer / share of hand, forearm, foot slots bound to
+the matching G1 links, left side): reference 500 steps at lr 1e-3: 0.00681 / 1.00, 0.91, 0.42 in 55 s
+CPU; 150 steps at 2e-3: 0.00665 / 1.00, 0.90, 0.56 in 17 s; 100 at 3e-3: 0.00655 / 1.00, 0.83, 0.60 in
+11 s; 60 at 5e-3 is too fast (0.00969, feet 0.11). The defaults stay the reference's;
+:meth:`TrainSettings.fast` gives the 150-step schedule (3.3x fewer steps, no measured loss).
 """
 
 from __future__ import annotations
@@ -87,6 +93,11 @@ class TrainSettings:
     seed: int = 0
     num_threads: int = 1
     sparse_backward: bool = True
+
+    @classmethod
+    def fast(cls, **overrides) -> "TrainSettings":
+        """150 steps at lr 2e-3 (cosine to 1e-5): as good as the reference schedule on Anny -> G1 (module)."""
+        return cls(**{"steps": 150, "lr": 2e-3, **overrides})
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.num_points < 1:
