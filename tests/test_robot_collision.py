@@ -101,6 +101,10 @@ def test_self_distances_agree_with_brute_force(g1, g1_set, rng):
             Va, Vb = _world_vertices(cs, a), _world_vertices(cs, b)
             np.testing.assert_allclose(np.linalg.norm(n), 1.0, atol=1e-6)
             np.testing.assert_allclose(pb - pa, d * n, atol=1e-6)
+            # the same direction as coal's own normal (a to b), penetrating or not
+            k = cs.geometry_model.findCollisionPair(pin.CollisionPair(int(a), int(b)))
+            coal_n = np.asarray(pin.computeDistance(cs.geometry_model, cs.geometry_data, k).normal)
+            np.testing.assert_allclose(n, coal_n, atol=0.02)
             if Va is None or Vb is None or hulls >= 12:  # brute force on a dozen hull pairs per pose
                 continue
             hulls += 1
