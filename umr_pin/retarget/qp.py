@@ -62,7 +62,14 @@ class QPSettings:
         slack_cost: quadratic cost of the slack of relaxed rows.
         fallback_trust_scale: trust radius factor of the last fallback.
         eps_abs: ProxSuite absolute tolerance.
-        max_iter: ProxSuite iteration limit.
+        max_iter: ProxSuite outer iteration limit (a normal warm solve needs ~10).
+        max_iter_in: ProxSuite inner iteration limit per outer iteration; with ``max_iter`` it caps
+            the cost of a stalled solve (the defaults 1000 / 1500 let one stall take 90 s).
+        preconditioner: Ruiz-equilibrate at ``init``.  Off by default: ``update`` keeps the
+            preconditioner of the first problem, and after a few dozen frames that stale scaling made
+            a warm solve stall at the iteration limit; without it the solves are also faster
+            (0.23 vs 0.33 ms median on a recorded G1 sequence).  The cold retry of a failed solve
+            always equilibrates.
         feasibility_tol: largest constraint violation accepted from a "solved" QP.
     """
 
@@ -74,7 +81,9 @@ class QPSettings:
     slack_cost: float = 1000.0
     fallback_trust_scale: float = 0.25
     eps_abs: float = 1e-7
-    max_iter: int = 1000
+    max_iter: int = 200
+    max_iter_in: int = 100
+    preconditioner: bool = False
     feasibility_tol: float = 1e-5
 
     def __post_init__(self) -> None:
@@ -84,8 +93,8 @@ class QPSettings:
                 raise ConfigError(f"QPSettings.{name} must be a positive finite number, got {v}")
         if not self.trust_radius > 0:
             raise ConfigError(f"QPSettings.trust_radius must be > 0 (inf disables it), got {self.trust_radius}")
-        if self.max_rows < 0 or self.trust_steps < 1 or self.max_iter < 1:
-            raise ConfigError("QPSettings: max_rows >= 0, trust_steps >= 1 and max_iter >= 1 are required")
+        if self.max_rows < 0 or self.trust_steps < 1 or self.max_iter < 1 or self.max_iter_in < 1:
+            raise ConfigError("QPSettings: max_rows >= 0 and trust_steps, max_iter, max_iter_in >= 1 are required")
 
 
 @dataclass(frozen=True)
@@ -124,23 +133,24 @@ class _Solver:
         s.eps_abs = self.settings.eps_abs
         s.eps_rel = 0.0
         s.max_iter = self.settings.max_iter
+        s.max_iter_in = self.settings.max_iter_in
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         s.verbose = False
         self.initialised = False
 
     def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
-        """Warm-started solve; a failed warm solve is retried once on a fresh object (cold)."""
+        """Warm-started solve; a failed warm solve is retried once on a fresh, equilibrated object."""
         warm = self.initialised
-        x, status, ok = self._run(H, g, C, lo, up, lb, ub)
+        x, status, ok = self._run(H, g, C, lo, up, lb, ub, self.settings.preconditioner)
         if not ok and warm:
             log.debug("StepQP: warm solve ended with %s; retrying cold", status)
             self._fresh()
-            x, status, ok = self._run(H, g, C, lo, up, lb, ub)
+            x, status, ok = self._run(H, g, C, lo, up, lb, ub, True)
         return x, status, ok
 
-    def _run(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
+    def _run(self, H, g, C, lo, up, lb, ub, precondition: bool) -> tuple[np.ndarray, str, bool]:
         if not self.initialised:
-            self.qp.init(H, g, None, None, C, lo, up, lb, ub)
+            self.qp.init(H, g, None, None, C, lo, up, lb, ub, compute_preconditioner=precondition)
             self.initialised = True
         else:
             self.qp.update(H, g, None, None, C, lo, up, lb, ub)
