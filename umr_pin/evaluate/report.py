@@ -102,6 +102,21 @@ def _pop_series(d: dict, prefix: str, series: dict) -> dict:
     return d
 
 
+def model_order_qpos(traj, robot) -> np.ndarray:
+    """(T, nq) configurations of trajectory ``traj`` with its joints mapped by name to ``robot``'s order.
+
+    Raises:
+        InputError: a joint is missing or extra, or unnamed columns do not match the robot's count.
+    """
+    if traj.joint_names is None:
+        if traj.n_joints != robot.n_joints:
+            raise InputError(f"{traj.source or 'trajectory'}: has {traj.n_joints} unnamed joint columns but robot "
+                             f"'{robot.id}' has {robot.n_joints} joints; expected a file that names its joints")
+        log.warning("%s: no joint names; assuming the robot's model order", traj.source)
+        return traj.qpos()
+    return traj.to_model_order(robot.joint_names).qpos()
+
+
 def description_limits(robot) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) (n,) joint limits of the description file itself, without the registry's overrides."""
     lo = np.array(robot.model.lowerPositionLimit[7:], dtype=float)
@@ -133,15 +148,7 @@ class RobotEvaluator:
 
     def configurations(self, traj) -> np.ndarray:
         """(T, nq) configurations of ``traj`` with joints mapped by name to the robot's order."""
-        robot = self.robot
-        if traj.joint_names is None:
-            if traj.n_joints != robot.n_joints:
-                raise InputError(f"{traj.source or 'trajectory'}: has {traj.n_joints} unnamed joint columns but robot "
-                                 f"'{robot.id}' has {robot.n_joints} joints; expected a file that names its joints")
-            log.warning("%s: no joint names; assuming the robot's model order", traj.source)
-        else:
-            traj = traj.to_model_order(robot.joint_names)
-        return traj.qpos()
+        return model_order_qpos(traj, self.robot)
 
     def foot_tracks(self, qs: np.ndarray, fps: float, placements=None) -> dict[str, FootTrack]:
         """{left, right} lowest-point tracks of the robot's feet (``placements`` = :func:`joint_placements`)."""
