@@ -9,5 +9,6 @@ COMMANDS: tuple[str, ...] = (
     "export",
     "compare",
     "evaluate",
+    "view",
     "batch",
 )
