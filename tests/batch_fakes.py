@@ -50,7 +50,7 @@ def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence)
     knobs = settings.get("fake", {})
     if knobs.get("crash_on") == input_path.name:
         os.kill(os.getpid(), signal.SIGKILL)
-    source, n_frames, fmt = load_source(input_path)
+    _, n_frames, fmt = load_source(input_path)
     _log(settings, input_path, correspondence)
     ids = frames.indices(n_frames, str(input_path))
     if knobs.get("sleep"):

@@ -6,8 +6,8 @@ import json
 from pathlib import Path
 
 import pytest
-
 from batch_fakes import write_bvh_clip, write_tiny_urdf
+
 from umr_pin.cli import main
 
 

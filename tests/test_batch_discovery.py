@@ -6,7 +6,13 @@ from pathlib import Path
 
 import pytest
 
-from umr_pin.batch.discovery import default_output_root, discover_clips, output_path_for, relative_name, robot_label
+from umr_pin.batch.discovery import (
+    default_output_root,
+    discover_clips,
+    output_path_for,
+    relative_name,
+    robot_label,
+)
 from umr_pin.errors import ConfigError, InputError
 
 

@@ -7,8 +7,14 @@ import hashlib
 import numpy as np
 import pytest
 
-from umr_pin.batch.jobs import (BatchContext, FrameSelection, canonical_json, correspondence_key, file_sha256,
-                                settings_hash)
+from umr_pin.batch.jobs import (
+    BatchContext,
+    FrameSelection,
+    canonical_json,
+    correspondence_key,
+    file_sha256,
+    settings_hash,
+)
 from umr_pin.correspondence.cache import save_correspondence
 from umr_pin.errors import ConfigError
 

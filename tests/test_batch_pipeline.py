@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from batch_fakes import write_bvh_clip
+
 from umr_pin.batch.jobs import FrameSelection
 from umr_pin.batch.pipeline import load_source, retarget_clip
 from umr_pin.errors import ConfigError, InputError
@@ -46,6 +46,6 @@ def test_retarget_clip_checks_source_and_frames_then_stops_before_stage_two(tmp_
 
 
 def test_retarget_clip_reads_a_real_cmu_clip(shared_data):
-    src = sorted((shared_data / "bvh").glob("*.bvh"))[0]
+    src = min((shared_data / "bvh").glob("*.bvh"))
     with pytest.raises(NotImplementedError):
         retarget_clip(src, "g1", src.with_suffix(".never.npz"), {}, FrameSelection(stride=4), None)

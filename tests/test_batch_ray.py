@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from batch_fakes import write_bvh_clip, write_tiny_urdf
+
 from umr_pin.batch import RayExecutor, plan_batch, read_summary, run_batch
 from umr_pin.correspondence.cache import save_correspondence
 from umr_pin.io.result import RetargetResult

@@ -49,7 +49,7 @@ def test_sigkill_mid_batch_then_restart(tmp_path):
     assert not interrupted["finished"] and len(interrupted["clips"]) == N_CLIPS
     calls_before = [c.clip for c in read_log(log)]
 
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(cmd, check=False, env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "batch_summary.json").read_text())
     assert summary["finished"] and len(summary["clips"]) == N_CLIPS

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from batch_fakes import read_log, write_bvh_clip, write_tiny_urdf
+
 from umr_pin.batch import LocalExecutor, plan_batch, read_summary, run_batch
 from umr_pin.batch.runner import output_root_lock
 from umr_pin.correspondence.cache import save_correspondence
@@ -39,7 +39,7 @@ def _by_name(summary):
 
 
 def test_one_corrupt_clip_fails_the_others_finish(setup, tmp_path):
-    motions, robot, out, log = setup
+    motions, _, out, log = setup
     (motions / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
     corr = tmp_path / "corr.npz"
     save_correspondence(corr, {"marker": np.array([3.0])}, key="k1")
@@ -71,7 +71,7 @@ def test_one_corrupt_clip_fails_the_others_finish(setup, tmp_path):
 
 
 def test_skip_by_hash_touching_a_setting_or_a_file_reruns(setup):
-    motions, robot, out, log = setup
+    motions, _, out, log = setup
     assert run_batch(_plan(setup), LocalExecutor(workers=2), progress=False).exit_code == 0
     assert sorted(c.clip for c in read_log(log)) == ["c0.bvh", "c1.bvh", "c2.bvh"]
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("*.npz")}
@@ -96,7 +96,7 @@ def test_skip_by_hash_touching_a_setting_or_a_file_reruns(setup):
 
 
 def test_dry_run_lists_and_writes_nothing(setup):
-    motions, robot, out, log = setup
+    _, _, out, log = setup
     report = run_batch(_plan(setup), LocalExecutor(workers=2), dry_run=True)
     assert report.dry_run and [o.status for o in report.outcomes] == ["pending"] * 3
     assert not out.exists() and not log.exists()
@@ -107,7 +107,7 @@ def test_dry_run_lists_and_writes_nothing(setup):
 
 
 def test_leftovers_are_removed_and_a_second_batch_is_locked_out(setup):
-    motions, robot, out, log = setup
+    out = setup[2]
     out.mkdir()
     leftovers = [out / ".c0_tiny.npz.staging.npz", out / ".c1_tiny.npz.ab12cd.npz", out / ".batch_summary.json.x1.json"]
     for p in leftovers:
@@ -115,9 +115,8 @@ def test_leftovers_are_removed_and_a_second_batch_is_locked_out(setup):
     unrelated = out / ".mine.txt"
     unrelated.write_text("keep")
     plan = _plan(setup)
-    with output_root_lock(out):
-        with pytest.raises(InputError, match="another batch"):
-            run_batch(plan, LocalExecutor(workers=1), progress=False)
+    with output_root_lock(out), pytest.raises(InputError, match="another batch"):
+        run_batch(plan, LocalExecutor(workers=1), progress=False)
     assert run_batch(plan, LocalExecutor(workers=2), progress=False).exit_code == 0
     assert not any(p.exists() for p in leftovers) and unrelated.exists()
     assert sorted(p.name for p in out.iterdir()) == [".batch.lock", ".mine.txt", "batch_summary.json",
@@ -134,7 +133,7 @@ def test_a_clip_that_kills_its_worker_fails_alone(setup):
 
 
 def test_two_clips_with_one_output_name_are_refused(setup):
-    motions, robot, out, log = setup
+    motions = setup[0]
     np.savez(motions / "c0.npz", x=np.zeros(1))
     with pytest.raises(ConfigError, match="both be written"):
         _plan(setup)

@@ -8,8 +8,13 @@ import numpy as np
 import pytest
 
 from umr_pin.batch.jobs import ClipJob
-from umr_pin.batch.skip import (INPUT_HASH_EXTRA, SETTINGS_HASH_EXTRA, stamp_and_publish, stored_hashes,
-                                up_to_date)
+from umr_pin.batch.skip import (
+    INPUT_HASH_EXTRA,
+    SETTINGS_HASH_EXTRA,
+    stamp_and_publish,
+    stored_hashes,
+    up_to_date,
+)
 from umr_pin.errors import InputError
 from umr_pin.io.result import RetargetResult
 

@@ -4,18 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from batch_fakes import write_bvh_clip
+
 from umr_pin.batch.jobs import BatchContext, ClipJob, FrameSelection
 from umr_pin.batch.skip import up_to_date
-from umr_pin.batch.worker import load_correspondence, resolve_pipeline, run_clip, staging_path
+from umr_pin.batch.worker import (
+    load_correspondence,
+    resolve_pipeline,
+    run_clip,
+    staging_path,
+)
 from umr_pin.errors import ConfigError, InputError
 from umr_pin.io.result import RetargetResult
 
 
-def _job(tmp_path, src, frames=FrameSelection()):
+def _job(tmp_path, src, frames=None):
     return ClipJob(name=src.name, input_path=str(src), output_path=str(tmp_path / "out" / f"{src.stem}_tiny.npz"),
-                   robot="tiny", frames=frames, settings={"gain": 2.5}, settings_hash="s", input_hash="i")
+                   robot="tiny", frames=frames or FrameSelection(), settings={"gain": 2.5}, settings_hash="s", input_hash="i")
 
 
 def test_ok_clip_is_published_stamped_with_the_selected_frames(tmp_path):

@@ -10,8 +10,20 @@ See docs/batch.md.
 """
 
 from umr_pin.batch.config import load_settings
-from umr_pin.batch.discovery import DEFAULT_PATTERNS, default_output_root, discover_clips, output_path_for
-from umr_pin.batch.jobs import BatchContext, ClipJob, ClipOutcome, FrameSelection, file_sha256, settings_hash
+from umr_pin.batch.discovery import (
+    DEFAULT_PATTERNS,
+    default_output_root,
+    discover_clips,
+    output_path_for,
+)
+from umr_pin.batch.jobs import (
+    BatchContext,
+    ClipJob,
+    ClipOutcome,
+    FrameSelection,
+    file_sha256,
+    settings_hash,
+)
 from umr_pin.batch.local import LocalExecutor
 from umr_pin.batch.ray_executor import RayExecutor
 from umr_pin.batch.runner import BatchPlan, BatchReport, plan_batch, run_batch
@@ -19,7 +31,24 @@ from umr_pin.batch.summary import SUMMARY_NAME, read_summary
 from umr_pin.batch.worker import run_clip
 
 __all__ = [
-    "BatchContext", "BatchPlan", "BatchReport", "ClipJob", "ClipOutcome", "DEFAULT_PATTERNS", "FrameSelection",
-    "LocalExecutor", "RayExecutor", "SUMMARY_NAME", "default_output_root", "discover_clips", "file_sha256",
-    "load_settings", "output_path_for", "plan_batch", "read_summary", "run_batch", "run_clip", "settings_hash",
+    "DEFAULT_PATTERNS",
+    "SUMMARY_NAME",
+    "BatchContext",
+    "BatchPlan",
+    "BatchReport",
+    "ClipJob",
+    "ClipOutcome",
+    "FrameSelection",
+    "LocalExecutor",
+    "RayExecutor",
+    "default_output_root",
+    "discover_clips",
+    "file_sha256",
+    "load_settings",
+    "output_path_for",
+    "plan_batch",
+    "read_summary",
+    "run_batch",
+    "run_clip",
+    "settings_hash",
 ]

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import fnmatch
 import os
+from collections.abc import Sequence
 from pathlib import Path, PurePosixPath
-from typing import Sequence
 
 from umr_pin.errors import ConfigError, InputError
 

@@ -23,10 +23,10 @@ import logging
 import multiprocessing
 import os
 from collections import deque
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Callable, Iterator, Sequence
 
 from umr_pin.batch.jobs import STATUS_FAILED, BatchContext, ClipJob, ClipOutcome
 from umr_pin.batch.worker import init_worker, run_clip
@@ -97,7 +97,7 @@ class LocalExecutor:
             outcome = fut.result()
         except BrokenProcessPool:
             return False
-        except Exception as exc:  # the job could not even reach a worker (e.g. it does not pickle)
+        except Exception as exc:  # noqa: BLE001 - the job could not reach a worker (e.g. it does not pickle)
             outcome = ClipOutcome(job.name, job.input_path, job.output_path, STATUS_FAILED,
                                   error=f"{type(exc).__name__}: {exc}")
         on_outcome(outcome)

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import logging
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -88,7 +89,7 @@ def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, sett
         InputError: the source cannot be read; ConfigError: the frame selection leaves no frame.
         NotImplementedError: always after the checks, until Stage II lands.
     """
-    source, n_frames, fmt = load_source(input_path)
+    _source, n_frames, fmt = load_source(input_path)  # the solve will take _source
     ids = frames.indices(n_frames, str(input_path))
     log.debug("%s: %s source, %d of %d frames selected", input_path, fmt, ids.size, n_frames)
     # The solve belongs to umr_pin.retarget.retargeter.Retargeter(robot, correspondence, config).run(motion),

@@ -12,8 +12,9 @@ filesystem) and have umr-pin installed; see docs/batch.md.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from umr_pin.batch.jobs import STATUS_FAILED, BatchContext, ClipJob, ClipOutcome
 from umr_pin.batch.worker import load_correspondence, run_clip
@@ -89,7 +90,7 @@ class RayExecutor:
                     job = refs[ref]
                     try:
                         outcome = ray.get(ref)
-                    except Exception as exc:  # the task itself died (worker crash, node lost)
+                    except Exception as exc:  # noqa: BLE001 - the task itself died (worker crash, node lost)
                         outcome = ClipOutcome(job.name, job.input_path, job.output_path, STATUS_FAILED,
                                               error=f"{type(exc).__name__}: {' '.join(str(exc).split())[:500]}")
                     on_outcome(outcome)

@@ -20,15 +20,32 @@ import contextlib
 import fcntl
 import logging
 import os
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Protocol, Sequence
+from typing import Any, Protocol
 
-from umr_pin.batch.discovery import (DEFAULT_PATTERNS, default_output_root, discover_clips, output_path_for,
-                                     relative_name)
-from umr_pin.batch.jobs import (DEFAULT_PIPELINE, STATUS_FAILED, STATUS_PENDING, STATUS_SKIPPED, BatchContext,
-                                ClipJob, ClipOutcome, FrameSelection, canonical_json, correspondence_key,
-                                file_sha256, settings_hash)
+from umr_pin.batch.discovery import (
+    DEFAULT_PATTERNS,
+    default_output_root,
+    discover_clips,
+    output_path_for,
+    relative_name,
+)
+from umr_pin.batch.jobs import (
+    DEFAULT_PIPELINE,
+    STATUS_FAILED,
+    STATUS_PENDING,
+    STATUS_SKIPPED,
+    BatchContext,
+    ClipJob,
+    ClipOutcome,
+    FrameSelection,
+    canonical_json,
+    correspondence_key,
+    file_sha256,
+    settings_hash,
+)
 from umr_pin.batch.skip import up_to_date
 from umr_pin.batch.summary import SUMMARY_NAME, BatchSummary
 from umr_pin.batch.worker import load_correspondence, resolve_pipeline
@@ -94,7 +111,7 @@ def robot_description_hash(robot: str) -> str:
 
 def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str | os.PathLike | None = None,
                patterns: Sequence[str] = DEFAULT_PATTERNS, recursive: bool = False, limit: int | None = None,
-               frames: FrameSelection = FrameSelection(), settings: dict[str, Any] | None = None,
+               frames: FrameSelection | None = None, settings: dict[str, Any] | None = None,
                correspondence: str | os.PathLike | None = None, pipeline: str = DEFAULT_PIPELINE,
                robot_hash: str | None = None) -> BatchPlan:
     """Discover the clips and build their jobs (input and settings hashes, output paths).
@@ -106,6 +123,7 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
         InputError: missing folder or correspondence file; ConfigError: two clips map to one output,
         settings that are not plain JSON values, a ``pipeline`` that cannot be imported.
     """
+    frames = FrameSelection() if frames is None else frames
     settings = dict(settings or {})
     canonical_json(settings)  # fail now, not per clip
     resolve_pipeline(pipeline)

@@ -25,10 +25,17 @@ import datetime as _dt
 import json
 import os
 from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
-from umr_pin.batch.jobs import STATUS_FAILED, STATUS_OK, STATUS_PENDING, STATUS_SKIPPED, ClipOutcome
+from umr_pin.batch.jobs import (
+    STATUS_FAILED,
+    STATUS_OK,
+    STATUS_PENDING,
+    STATUS_SKIPPED,
+    ClipOutcome,
+)
 from umr_pin.io.atomic import write_text
 
 SUMMARY_NAME = "batch_summary.json"
@@ -38,7 +45,7 @@ STATUSES = (STATUS_OK, STATUS_FAILED, STATUS_SKIPPED, STATUS_PENDING)
 
 
 def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
 class BatchSummary:

@@ -19,12 +19,19 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from umr_pin.batch.jobs import STATUS_FAILED, STATUS_OK, BatchContext, ClipJob, ClipOutcome
+from umr_pin.batch.jobs import (
+    STATUS_FAILED,
+    STATUS_OK,
+    BatchContext,
+    ClipJob,
+    ClipOutcome,
+)
 from umr_pin.batch.skip import stamp_and_publish
 from umr_pin.errors import ConfigError, InputError, UmrError
 

@@ -93,8 +93,19 @@ def _executor(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from umr_pin.batch import DEFAULT_PATTERNS, FrameSelection, load_settings, plan_batch, run_batch
-    from umr_pin.batch.jobs import DEFAULT_PIPELINE, STATUS_FAILED, STATUS_OK, STATUS_SKIPPED
+    from umr_pin.batch import (
+        DEFAULT_PATTERNS,
+        FrameSelection,
+        load_settings,
+        plan_batch,
+        run_batch,
+    )
+    from umr_pin.batch.jobs import (
+        DEFAULT_PIPELINE,
+        STATUS_FAILED,
+        STATUS_OK,
+        STATUS_SKIPPED,
+    )
 
     frames = FrameSelection(start=args.start, end=args.end, stride=args.stride)
     executor = _executor(args)
