@@ -1,9 +1,9 @@
 """Benchmarks of the robot surface and collision set (run: ``python scripts/bench_robot.py [what ...]``).
 
 * ``surface``: time of :func:`robot_surface` at N = 4096 per robot, exterior / raw area.
-* ``coverage``: FPS coverage with the default candidate count (N x 8 on exterior faces) against
-  the reference density (N x 8 x 12 candidates): covering radius of the N points over a dense
-  exterior sample (max / 99th percentile / mean nearest-point distance).
+* ``coverage``: FPS coverage with N x 8, N x 32 (the default) and N x 96 (the reference's count)
+  candidates on the exterior faces: distance from a dense exterior sample to the nearest of the
+  N points (max / 99th percentile / mean).
 * ``collision``: per-frame cost of floor + self distances on G1 (hulls vs raw meshes) and the
   hull approximation error against the raw meshes over random configurations.
 """
@@ -41,7 +41,7 @@ def bench_surface(robot_ids=("g1", "talos", "gr1t2"), n_points: int = 4096) -> d
     return out
 
 
-def bench_coverage(robot_id: str = "g1", n_points: int = 4096, oversamples=(8, 96)) -> dict:
+def bench_coverage(robot_id: str = "g1", n_points: int = 4096, oversamples=(8, 32, 96)) -> dict:
     """Covering radius (m) of the FPS points over 200k exterior samples, per candidate oversampling."""
     from scipy.spatial import cKDTree
 

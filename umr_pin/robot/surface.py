@@ -24,9 +24,11 @@ Surface at the sampling pose ``q`` (default ``robot.tpose``)
 Sampling
     ``n_points x oversample`` candidates area-weighted on the exterior faces, then farthest-point
     sampling down to ``n_points`` (:mod:`umr_pin.correspondence.sampling`).  The reference draws
-    ``N x 8 x 12`` candidates on *all* faces and discards the hidden ones; drawing on the exterior
-    faces directly gives the same distribution with fewer candidates (coverage measured in
-    ``scripts/bench_robot.py``).
+    ``N x 8 x 12`` candidates on *all* faces and discards the hidden ones (about 40 per point
+    survive on G1 / Talos); drawing ``N x 32`` on the exterior faces directly gives the same
+    distribution and the same coverage (``scripts/bench_robot.py coverage``, N = 4096: largest
+    gap to the nearest point G1 15.9 mm vs 16.6 mm with 96 per point, Talos 26.9 vs 24.1 mm; with
+    8 per point it is 27.9 and 63.4 mm).
 
 Normals
     Vertices are merged per link; the normal of a point with barycentric weights ``b`` on face ``f``
@@ -61,7 +63,7 @@ log = logging.getLogger(__name__)
 #: Default number of surface points (reference value).
 N_POINTS = 4096
 #: Candidates per final point, drawn on the exterior faces only (see module docstring).
-OVERSAMPLE = 8
+OVERSAMPLE = 32
 #: Faces meeting at a vertex at more than this angle (degrees) are not smoothed together.
 CREASE_ANGLE_DEG = 30.0
 #: Skeleton-fallback capsule radius as a fraction of the skeleton height (z extent of the joints).
