@@ -14,9 +14,17 @@ import time
 import numpy as np
 import trimesh
 
-from umr_pin.correspondence import (CanonicalFrame, TrainSettings, coverage, farthest_point_sampling,
-                                    geodesic_knn, normalized_chamfer, sample_even, sample_surface,
-                                    train_correspondence)
+from umr_pin.correspondence import (
+    CanonicalFrame,
+    TrainSettings,
+    coverage,
+    farthest_point_sampling,
+    geodesic_knn,
+    normalized_chamfer,
+    sample_even,
+    sample_surface,
+    train_correspondence,
+)
 
 
 def stick_figure(height: float = 1.7, arm: float = 0.75, leg: float = 0.47, width: float = 0.16,
@@ -89,7 +97,7 @@ def bench_training(n: int = 4096, steps: int = 500, threads: int = 1, train_huma
     hp, rp = hf.to_canonical(hs.points), rf.to_canonical(rs.points)
     nb = geodesic_knn(human.vertices, human.faces, hs.points, hs.face_ids)
     settings = TrainSettings(num_points=n, steps=steps, num_threads=threads, train_human=train_human, lr=lr)
-    (out, hist), w, c = _timed(lambda: train_correspondence(hp, rp, nb, settings, progress=False))
+    (out, hist), w, c = _timed(lambda settings=settings: train_correspondence(hp, rp, nb, settings, progress=False))
     return {"steps": steps, "threads": threads, "train_human": train_human, "lr": lr, "wall": w, "cpu": c,
             "ms_per_step": 1e3 * w / steps, "chamfer_start": float(hist["chamfer"][0]),
             "chamfer_end": float(hist["chamfer"][-1]),
@@ -107,14 +115,19 @@ def bench_step(n: int = 4096, steps: int = 20, threads: int = 1) -> dict:
     train_correspondence(hs.points, rs.points, nb, TrainSettings(steps=2, num_threads=threads), progress=False)
     for sparse in (True, False):
         settings = TrainSettings(steps=steps, num_threads=threads, sparse_backward=sparse)
-        _, w, c = _timed(lambda: train_correspondence(hs.points, rs.points, nb, settings, progress=False))
+        _, w, c = _timed(lambda settings=settings: train_correspondence(hs.points, rs.points, nb, settings,
+                                                                             progress=False))
         out["sparse" if sparse else "dense"] = {"wall_ms": round(1e3 * w / steps, 1), "cpu_ms": round(1e3 * c / steps, 1)}
     return out
 
 
 def _real_pair(n: int = 4096):
     """Anny's default T-pose body and the G1 exterior surface (both need their caches/packages)."""
-    from umr_pin.correspondence import CanonicalFrame, pelvis_center_from_segments, point_labels
+    from umr_pin.correspondence import (
+        CanonicalFrame,
+        pelvis_center_from_segments,
+        point_labels,
+    )
     from umr_pin.robot.model import RobotModel
     from umr_pin.robot.surface import robot_surface
     from umr_pin.sources.anny_body import AnnyBody
@@ -162,7 +175,7 @@ def bench_real(schedules: tuple[tuple[int, float], ...] = ((500, 1e-3), (100, 3e
     rows = [{"geodesic_vertices": len(body.template), "geodesic_wall": wg, "geodesic_cpu": cg}]
     for st, lr in schedules:
         settings = TrainSettings(steps=st, num_threads=threads, lr=lr, train_human=train_human)
-        (out, hist), w, c = _timed(lambda: train_correspondence(hp, rp, nb, settings, progress=False))
+        (out, hist), w, c = _timed(lambda settings=settings: train_correspondence(hp, rp, nb, settings, progress=False))
         world = rf.from_canonical(out)
         rows.append({"steps": st, "lr": lr, "threads": threads, "train_human": train_human, "wall": round(w, 1), "cpu": round(c, 1),
                      "ms_per_step_cpu": round(1e3 * c / st, 1),

@@ -3,7 +3,12 @@
 import numpy as np
 import trimesh
 
-from umr_pin.correspondence.binding import bind_to_mesh, interpolate, point_labels, vertex_normals
+from umr_pin.correspondence.binding import (
+    bind_to_mesh,
+    interpolate,
+    point_labels,
+    vertex_normals,
+)
 from umr_pin.correspondence.sampling import sample_surface
 
 

@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 import trimesh
 
-import umr_pin.correspondence.build as build
-from umr_pin.correspondence import TrainSettings, build_correspondence, sample_even
+from umr_pin.correspondence import (
+    TrainSettings,
+    build,
+    build_correspondence,
+    sample_even,
+)
 from umr_pin.errors import InputError
 
 
@@ -20,8 +24,8 @@ def shapes():
 
 def _build(shapes, tmp_path, **kw):
     human, robot, links, samples = shapes
-    args = dict(human_center=[0, 0, 0.85], settings=TrainSettings(num_points=256, steps=10, geodesic_k=8),
-                cache_path=tmp_path / "corr.npz", progress=False)
+    args = {"human_center": [0, 0, 0.85], "settings": TrainSettings(num_points=256, steps=10, geodesic_k=8),
+            "cache_path": tmp_path / "corr.npz", "progress": False}
     args.update(kw)
     return build_correspondence(human.vertices, human.faces, robot.vertices, robot.faces, links, samples,
                                 [0, 0, 0.65], "robot-hash-1", **args)

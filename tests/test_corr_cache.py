@@ -3,17 +3,21 @@
 import numpy as np
 import pytest
 
-from umr_pin.correspondence.cache import cache_key, load_correspondence, save_correspondence
+from umr_pin.correspondence.cache import (
+    cache_key,
+    load_correspondence,
+    save_correspondence,
+)
 from umr_pin.correspondence.train import TrainSettings
 from umr_pin.errors import InputError
 
 
 def _inputs():
-    return dict(template_vertices=np.arange(12, dtype=np.float64).reshape(4, 3),
-                template_faces=np.array([[0, 1, 2], [0, 2, 3]]), robot_hash="abc123",
-                tpose={"left_shoulder_roll": 1.2, "right_shoulder_roll": -1.2}, num_points=4096,
-                sampling={"oversample": 8, "seed_human": 1000, "seed_robot": 9000},
-                train_settings=TrainSettings())
+    return {"template_vertices": np.arange(12, dtype=np.float64).reshape(4, 3),
+            "template_faces": np.array([[0, 1, 2], [0, 2, 3]]), "robot_hash": "abc123",
+            "tpose": {"left_shoulder_roll": 1.2, "right_shoulder_roll": -1.2}, "num_points": 4096,
+            "sampling": {"oversample": 8, "seed_human": 1000, "seed_robot": 9000},
+            "train_settings": TrainSettings()}
 
 
 def test_key_changes_with_every_input():

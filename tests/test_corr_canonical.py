@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from umr_pin.correspondence.canonical import (CanonicalFrame, body_height, pelvis_center_from_segments,
-                                              template_order)
+from umr_pin.correspondence.canonical import (
+    CanonicalFrame,
+    body_height,
+    pelvis_center_from_segments,
+    template_order,
+)
 from umr_pin.errors import InputError
 from umr_pin.sources.segments import INDEX
 

@@ -4,9 +4,15 @@ import numpy as np
 import pytest
 import torch
 
-from umr_pin.correspondence.losses import (EdgeSmoothness, chamfer_loss, chamfer_loss_dense,
-                                           edge_laplacian, edge_smoothness_loss, repulsion_loss,
-                                           repulsion_loss_dense)
+from umr_pin.correspondence.losses import (
+    EdgeSmoothness,
+    chamfer_loss,
+    chamfer_loss_dense,
+    edge_laplacian,
+    edge_smoothness_loss,
+    repulsion_loss,
+    repulsion_loss_dense,
+)
 
 
 def _clouds(seed=0, n=300, m=250):

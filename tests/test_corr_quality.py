@@ -3,8 +3,12 @@
 import numpy as np
 import pytest
 
-from umr_pin.correspondence.quality import (coverage, normalized_chamfer, segment_link_share,
-                                            segment_link_table)
+from umr_pin.correspondence.quality import (
+    coverage,
+    normalized_chamfer,
+    segment_link_share,
+    segment_link_table,
+)
 from umr_pin.sources.segments import INDEX
 
 

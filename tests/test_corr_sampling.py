@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from umr_pin.correspondence.sampling import (face_areas, farthest_point_sampling, sample_even,
-                                             sample_surface)
+from umr_pin.correspondence.sampling import (
+    face_areas,
+    farthest_point_sampling,
+    sample_even,
+    sample_surface,
+)
 from umr_pin.errors import InputError
 
 

@@ -9,26 +9,74 @@ Pipeline on plain arrays (the caller supplies meshes in the world frame of :mod:
 :func:`build_correspondence` runs the whole stage (with the cache) and returns a :class:`Correspondence`.
 """
 
-from .binding import MeshBinding, bind_to_mesh, interpolate, point_labels, vertex_normals
+from .binding import (
+    MeshBinding,
+    bind_to_mesh,
+    interpolate,
+    point_labels,
+    vertex_normals,
+)
 from .build import Correspondence, build_correspondence
 from .cache import FORMAT_VERSION, cache_key, load_correspondence, save_correspondence
-from .canonical import CanonicalFrame, body_height, pelvis_center_from_segments, template_order
+from .canonical import (
+    CanonicalFrame,
+    body_height,
+    pelvis_center_from_segments,
+    template_order,
+)
 from .geodesic import edge_pairs, geodesic_knn, sample_graph
-from .losses import (EdgeSmoothness, chamfer_loss, edge_smoothness_loss, repulsion_loss)
+from .losses import EdgeSmoothness, chamfer_loss, edge_smoothness_loss, repulsion_loss
 from .network import PointNetEncoder, TemplateResidualAE
-from .quality import coverage, normalized_chamfer, segment_link_share, segment_link_table
-from .sampling import SurfaceSamples, face_areas, farthest_point_sampling, sample_even, sample_surface
+from .quality import (
+    coverage,
+    normalized_chamfer,
+    segment_link_share,
+    segment_link_table,
+)
+from .sampling import (
+    SurfaceSamples,
+    face_areas,
+    farthest_point_sampling,
+    sample_even,
+    sample_surface,
+)
 from .train import TrainSettings, augment, train_correspondence
 
 __all__ = [
-    "MeshBinding", "bind_to_mesh", "interpolate", "point_labels", "vertex_normals",
-    "Correspondence", "build_correspondence",
-    "FORMAT_VERSION", "cache_key", "load_correspondence", "save_correspondence",
-    "CanonicalFrame", "body_height", "pelvis_center_from_segments", "template_order",
-    "edge_pairs", "geodesic_knn", "sample_graph",
-    "EdgeSmoothness", "chamfer_loss", "edge_smoothness_loss", "repulsion_loss",
-    "PointNetEncoder", "TemplateResidualAE",
-    "coverage", "normalized_chamfer", "segment_link_share", "segment_link_table",
-    "SurfaceSamples", "face_areas", "farthest_point_sampling", "sample_even", "sample_surface",
-    "TrainSettings", "augment", "train_correspondence",
+    "FORMAT_VERSION",
+    "CanonicalFrame",
+    "Correspondence",
+    "EdgeSmoothness",
+    "MeshBinding",
+    "PointNetEncoder",
+    "SurfaceSamples",
+    "TemplateResidualAE",
+    "TrainSettings",
+    "augment",
+    "bind_to_mesh",
+    "body_height",
+    "build_correspondence",
+    "cache_key",
+    "chamfer_loss",
+    "coverage",
+    "edge_pairs",
+    "edge_smoothness_loss",
+    "face_areas",
+    "farthest_point_sampling",
+    "geodesic_knn",
+    "interpolate",
+    "load_correspondence",
+    "normalized_chamfer",
+    "pelvis_center_from_segments",
+    "point_labels",
+    "repulsion_loss",
+    "sample_even",
+    "sample_graph",
+    "sample_surface",
+    "save_correspondence",
+    "segment_link_share",
+    "segment_link_table",
+    "template_order",
+    "train_correspondence",
+    "vertex_normals",
 ]

@@ -100,7 +100,7 @@ def bind_to_mesh(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
         raise InputError(f"binding mesh must have (V, 3) vertices and (F, 3) faces, got {v.shape}, {f.shape}")
     f = f.astype(np.int64)
     mesh = trimesh.Trimesh(v, f, process=False, validate=False)
-    closest, distance, face_ids = trimesh.proximity.closest_point(mesh, p)
+    closest, _, face_ids = trimesh.proximity.closest_point(mesh, p)
     face_ids = np.asarray(face_ids, dtype=np.int64)
     tri = v[f[face_ids]]  # (N, 3, 3)
     bary = trimesh.triangles.points_to_barycentric(tri, closest, method="cramer")

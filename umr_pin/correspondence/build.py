@@ -90,7 +90,7 @@ class Correspondence:
         return {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "key"}
 
     @classmethod
-    def from_arrays(cls, key: str, data: dict[str, np.ndarray]) -> "Correspondence":
+    def from_arrays(cls, key: str, data: dict[str, np.ndarray]) -> Correspondence:
         names = [f.name for f in dataclasses.fields(cls) if f.name != "key"]
         missing = [n for n in names if n not in data]
         if missing:
@@ -113,7 +113,7 @@ def build_correspondence(template: np.ndarray, template_faces: np.ndarray, robot
                          robot_faces: np.ndarray, robot_face_links: np.ndarray, robot_samples: np.ndarray,
                          robot_center: np.ndarray, robot_hash: str, *, segment_labels: np.ndarray | None = None,
                          human_center: np.ndarray | None = None,
-                         settings: TrainSettings = TrainSettings(), human_seed: int = HUMAN_SEED,
+                         settings: TrainSettings | None = None, human_seed: int = HUMAN_SEED,
                          oversample: int = OVERSAMPLE, cache_path: str | os.PathLike | None = None,
                          progress: bool = True) -> Correspondence:
     """Stage I end to end (see module docstring).
@@ -129,12 +129,13 @@ def build_correspondence(template: np.ndarray, template_faces: np.ndarray, robot
         robot_hash: hash of the robot description and mesh bytes (part of the cache key).
         segment_labels: (V,) int template segment labels (needed when ``human_center`` is not given).
         human_center: (3,) human pelvis; default: mean of the ``hips`` vertices.
-        settings: training settings; ``settings.num_points`` human slots are sampled.
+        settings: training settings (default :class:`TrainSettings`); ``num_points`` human slots are sampled.
         human_seed: seed of the human sampling.
         oversample: human candidates per slot before farthest-point sampling.
         cache_path: optional ``.npz`` to reuse (when its key matches) and to write.
         progress: show a progress bar while training.
     """
+    settings = TrainSettings() if settings is None else settings
     tv, tf = _mesh(template, template_faces, "human template")
     rv, rf = _mesh(robot_vertices, robot_faces, "robot mesh")
     links = np.asarray(robot_face_links, dtype=np.int64)

@@ -19,8 +19,9 @@ import dataclasses
 import hashlib
 import logging
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ KEY_FIELD = "cache_key"
 FORMAT_FIELD = "format_version"
 
 
-def _feed(h: "hashlib._Hash", value: Any) -> None:
+def _feed(h: hashlib._Hash, value: Any) -> None:
     """Add a type tag and the canonical bytes of ``value`` to the hash."""
     if value is None:
         h.update(b"N")

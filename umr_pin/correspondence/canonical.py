@@ -79,7 +79,7 @@ class CanonicalFrame:
 
     @classmethod
     def from_mesh(cls, vertices: np.ndarray, center: np.ndarray, rotation: np.ndarray | None = None,
-                  name: str = "mesh") -> "CanonicalFrame":
+                  name: str = "mesh") -> CanonicalFrame:
         """Frame of a body whose full mesh is ``vertices`` (V, 3) and whose pelvis is ``center`` (3,)."""
         R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
         v = np.asarray(vertices, dtype=float)

@@ -134,10 +134,12 @@ def geodesic_knn(vertices: np.ndarray, faces: np.ndarray, sample_points: np.ndar
             out[src[ok]] = idx[ok]
             if unlimited:
                 # Disconnected component with too few samples: complete with Euclidean neighbours.
+                tree = cKDTree(s) if (~ok).any() else None
                 for row in np.flatnonzero(~ok):
                     good = idx[row][np.isfinite(dk[row])]
-                    _, cand = cKDTree(s).query(s[src[row]], k=k + 1 + len(good))
-                    extra = [c for c in np.atleast_1d(cand) if c != src[row] and c not in set(good)]
+                    _, cand = tree.query(s[src[row]], k=2 * k + 1)
+                    taken = set(good.tolist()) | {int(src[row])}
+                    extra = [c for c in cand.tolist() if c not in taken]
                     out[src[row]] = np.concatenate([good, extra[:k - len(good)]])
                 if (~ok).any():
                     log.warning("%d samples lie on mesh components with fewer than %d other samples; "

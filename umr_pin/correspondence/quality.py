@@ -12,7 +12,7 @@
 
 from __future__ import annotations
 
-from typing import Collection, Mapping
+from collections.abc import Collection, Mapping
 
 import numpy as np
 from scipy.spatial import cKDTree

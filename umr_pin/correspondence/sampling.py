@@ -38,7 +38,7 @@ class SurfaceSamples:
     face_ids: np.ndarray
     barycentric: np.ndarray
 
-    def take(self, index: np.ndarray) -> "SurfaceSamples":
+    def take(self, index: np.ndarray) -> SurfaceSamples:
         """The subset ``index`` (e.g. the result of :func:`farthest_point_sampling`)."""
         index = np.asarray(index, dtype=np.int64)
         return SurfaceSamples(self.points[index], self.face_ids[index], self.barycentric[index])

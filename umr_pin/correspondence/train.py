@@ -95,7 +95,7 @@ class TrainSettings:
     sparse_backward: bool = True
 
     @classmethod
-    def fast(cls, **overrides) -> "TrainSettings":
+    def fast(cls, **overrides) -> TrainSettings:
         """150 steps at lr 2e-3 (cosine to 1e-5): as good as the reference schedule on Anny -> G1 (module)."""
         return cls(**{"steps": 150, "lr": 2e-3, **overrides})
 
