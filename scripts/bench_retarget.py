@@ -129,7 +129,68 @@ def bench(seed: int = 0) -> dict[str, float]:
     return out
 
 
+def bench_sequence(n_frames: int = 60, seed: int = 0) -> dict[str, float]:
+    """A synthetic clip: bound points follow the G1's own sinusoidal motion, one Gauss-Newton
+    iteration per frame (15 at the first), every block and constraint on, the QP warm across frames.
+
+    Returns ms per frame (mean and max), the tracking error (mean point distance, metres) and how
+    many frames raised each flag.
+    """
+    import time
+
+    rng = np.random.default_rng(seed)
+    urdf, dirs = g1_paths()
+    model, collision, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
+    data = model.createData()
+    lim = JointLimits.from_model(model)
+    sel = surface_points(model, collision, 456, rng)
+    every = surface_points(model, collision, 4096, rng)
+    checker = CollisionChecker.build(model, collision)
+    q0 = pin.neutral(model)
+    amp = rng.uniform(0.1, 0.5, model.nq - 7)
+    phase = rng.uniform(0, 2 * np.pi, model.nq - 7)
+    frames = []
+    for t in range(n_frames):
+        q = q0.copy()
+        q[7:] = np.clip(amp * np.sin(2 * np.pi * t / 40 + phase), lim.lower[7:], lim.upper[7:])
+        q[0] = 0.01 * t
+        pin.forwardKinematics(model, data, q)
+        q[2] = 0.79 - min(0.0, every.positions(data)[:, 2].min() - 0.79)  # stand on the floor
+        frames.append(q)
+    idx = np.arange(len(sel))
+    targets = [sel.evaluate(model, data, q) for q in frames]
+    solver = FrameSolver(model, lim)
+    cons = [FloorPoints(every), FloorCollision(checker), SelfCollision(checker)]
+    q = q0.copy()
+    q[2] = frames[0][2]
+    hist: list[np.ndarray] = []
+    times, errors, flags = [], [], {1: 0, 2: 0, 4: 0}
+    for t in range(n_frames):
+        blocks = [PointTracking(sel, idx, targets[t].positions, weights=10.0),
+                  NormalTracking(sel, idx, targets[t].normals, weights=1.0)]
+        if len(hist) >= 1:
+            blocks.append(VelocitySmoothness(hist[-1]))
+        if len(hist) >= 2:
+            blocks.append(AccelerationSmoothness(hist[-1], q_prev2=hist[-2]))
+        t0 = time.perf_counter()
+        res = solver.solve(q, blocks, cons, points=sel, first=(t == 0))
+        times.append((time.perf_counter() - t0) * 1e3)
+        q = res.q
+        hist.append(q)
+        errors.append(float(np.linalg.norm(sel.evaluate(model, data, q).positions - targets[t].positions,
+                                           axis=1).mean()))
+        for f in flags:
+            flags[f] += bool(res.flags & f)
+    return {"seq_first_frame_ms": times[0], "seq_ms_per_frame_mean": float(np.mean(times[1:])),
+            "seq_ms_per_frame_max": float(np.max(times[1:])), "seq_point_error_mean_m": float(np.mean(errors[1:])),
+            "seq_frames_flag1_fallback": float(flags[1]), "seq_frames_flag2_trust": float(flags[2]),
+            "seq_frames_flag4_relaxed": float(flags[4]), "seq_qp_solves": float(solver.qp.stats["solves"]),
+            "seq_qp_warm_failures": float(solver.qp.stats["warm_failures"])}
+
+
 if __name__ == "__main__":
-    for k, v in bench().items():
-        unit = "" if k.endswith(("rows", "count", "solves")) else " ms"
+    results = bench()
+    results.update(bench_sequence())
+    for k, v in results.items():
+        unit = " m" if k.endswith("_m") else ("" if k.endswith(("rows", "count", "solves", "failures")) or "flag" in k else " ms")
         print(f"{k:34s} {v:9.3f}{unit}")

@@ -63,3 +63,68 @@ def test_floor_and_limits_hold(g1, scene):
     assert res.q[2] < q_true[2] - 0.2  # it still moved down towards the targets
     assert np.all(res.q[7:] >= lim.lower[7:] - 1e-12) and np.all(res.q[7:] <= lim.upper[7:] + 1e-12)
     np.testing.assert_allclose(np.linalg.norm(res.q[3:7]), 1.0, atol=1e-12)
+
+
+def test_sequence_with_collision_rows_keeps_the_warm_start(g1_urdf):
+    # 30 frames of a sinusoidal G1 motion, every block and constraint on, one QP object warm across
+    # frames: with ProxSuite's Ruiz preconditioner frozen at the first init this exact sequence had a
+    # warm solve stall at the iteration limit (solve 40); the default settings must not
+    import coal
+
+    from umr_pin.retarget.collision import CollisionChecker
+    from umr_pin.retarget.constraints import FloorCollision, SelfCollision
+    from umr_pin.retarget.smoothness import AccelerationSmoothness
+
+    rng = np.random.default_rng(0)
+    model, collision, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
+    data = model.createData()
+    lim = JointLimits.from_model(model)
+
+    def hull_points(n):
+        joints, pos = [], []
+        for go in collision.geometryObjects:
+            g = go.geometry
+            if isinstance(g, coal.BVHModelBase):
+                g.buildConvexHull(False, "Qt")
+                verts = np.array(g.convex.points())
+            else:
+                verts = rng.normal(size=(20, 3)) * 0.02
+            pos.append(verts @ go.placement.rotation.T + go.placement.translation)
+            joints.append(np.full(len(verts), go.parentJoint))
+        pos, joints = np.concatenate(pos), np.concatenate(joints)
+        pick = rng.choice(len(pos), size=n, replace=len(pos) < n)
+        return BoundPoints(joints[pick], pos[pick], rng.normal(size=(n, 3)))
+
+    sel, every = hull_points(456), hull_points(4096)
+    checker = CollisionChecker.build(model, collision)
+    q0 = pin.neutral(model)
+    amp, phase = rng.uniform(0.1, 0.5, model.nq - 7), rng.uniform(0, 2 * np.pi, model.nq - 7)
+    frames = []
+    for t in range(30):
+        q = q0.copy()
+        q[7:] = np.clip(amp * np.sin(2 * np.pi * t / 40 + phase), lim.lower[7:], lim.upper[7:])
+        q[0] = 0.01 * t
+        pin.forwardKinematics(model, data, q)
+        q[2] = 0.79 - min(0.0, every.positions(data)[:, 2].min() - 0.79)
+        frames.append(q)
+    solver = FrameSolver(model, lim)
+    cons = [FloorPoints(every), FloorCollision(checker), SelfCollision(checker)]
+    q = q0.copy()
+    q[2] = frames[0][2]
+    hist, errors, flags = [], [], 0
+    idx = np.arange(len(sel))
+    for t in range(30):
+        tg = sel.evaluate(model, data, frames[t])
+        blocks = [PointTracking(sel, idx, tg.positions, weights=10.0), NormalTracking(sel, idx, tg.normals)]
+        if hist:
+            blocks.append(VelocitySmoothness(hist[-1]))
+        if len(hist) > 1:
+            blocks.append(AccelerationSmoothness(hist[-1], q_prev2=hist[-2]))
+        res = solver.solve(q, blocks, cons, points=sel, first=(t == 0))
+        q = res.q
+        hist.append(q)
+        flags |= res.flags
+        errors.append(np.linalg.norm(sel.evaluate(model, data, q).positions - tg.positions, axis=1).mean())
+    assert solver.qp.stats["warm_failures"] == 0
+    assert not flags & 1
+    assert np.mean(errors[1:]) < 0.02  # metres: one GN step per frame follows the motion

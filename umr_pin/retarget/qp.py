@@ -121,9 +121,10 @@ class StepResult:
 class _Solver:
     """One reusable ProxSuite object for a fixed (n, n_in)."""
 
-    def __init__(self, n: int, n_in: int, settings: QPSettings) -> None:
+    def __init__(self, n: int, n_in: int, settings: QPSettings, stats: dict[str, int]) -> None:
         self.shape = (n, n_in)
         self.settings = settings
+        self.stats = stats
         self._fresh()
 
     def _fresh(self) -> None:
@@ -142,7 +143,9 @@ class _Solver:
         """Warm-started solve; a failed warm solve is retried once on a fresh, equilibrated object."""
         warm = self.initialised
         x, status, ok = self._run(H, g, C, lo, up, lb, ub, self.settings.preconditioner)
+        self.stats["solves"] += 1
         if not ok and warm:
+            self.stats["warm_failures"] += 1
             log.debug("StepQP: warm solve ended with %s; retrying cold", status)
             self._fresh()
             x, status, ok = self._run(H, g, C, lo, up, lb, ub, True)
@@ -190,12 +193,14 @@ class StepQP:
         self.trust_mask = mask
         self._solvers: dict[tuple[int, int], _Solver] = {}
         self._last_lam = 0.0  # trust-region lambda of the last call: the next call's first guess
+        #: diagnostics: QP solves run and warm solves that failed (and were retried cold)
+        self.stats = {"solves": 0, "warm_failures": 0}
 
     # --- assembly -----------------------------------------------------------------------------
     def _solver(self, n: int, n_in: int) -> _Solver:
         key = (n, n_in)
         if key not in self._solvers:
-            self._solvers[key] = _Solver(n, n_in, self.settings)
+            self._solvers[key] = _Solver(n, n_in, self.settings, self.stats)
         return self._solvers[key]
 
     def _stack_rows(self, rows: Sequence[ConstraintRows]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
