@@ -232,3 +232,59 @@ def test_no_new_self_collision(robots, rid):
             q[7 + i] = robot.lower[i] if arm.side > 0 else robot.upper[i]
     hits = tpose_self_collisions(robot, q, collision_set=cs)
     assert hits and all(phi < 0 for _, _, phi in hits)
+
+
+def _stick_mjcf(radian: bool = True) -> str:
+    """A box-and-sphere MJCF humanoid, one hinge per body (Pinocchio merges joints sharing a body)."""
+
+    def arm(s, n):
+        rng = "-0.2 3" if s > 0 else "-3 0.2"
+        return (f'<body name="{n}_shoulder" pos="0 {0.2 * s} 0.35"><joint name="{n}_shoulder_roll" type="hinge" '
+                f'axis="1 0 0" range="{rng}"/><geom type="sphere" size="0.04"/>'
+                f'<body name="{n}_upper"><joint name="{n}_shoulder_pitch" type="hinge" axis="0 1 0" range="-3 3"/>'
+                f'<geom type="box" size="0.03 0.03 0.12" pos="0 0 -0.12"/>'
+                f'<body name="{n}_fore" pos="0 0 -0.25"><joint name="{n}_elbow" type="hinge" axis="0 1 0" '
+                f'range="-2.5 0"/><geom type="box" size="0.025 0.025 0.11" pos="0 0 -0.11"/>'
+                f'<body name="{n}_hand" pos="0 0 -0.23"><joint name="{n}_wrist" type="hinge" axis="1 0 0" '
+                f'range="-1 1"/><geom type="box" size="0.02 0.04 0.05" pos="0 0 -0.05"/>'
+                f'</body></body></body></body>')
+
+    def leg(s, n):
+        return (f'<body name="{n}_hip" pos="0 {0.09 * s} -0.08"><joint name="{n}_hip_roll" type="hinge" '
+                f'axis="1 0 0" range="-1 1"/><geom type="sphere" size="0.05"/>'
+                f'<body name="{n}_thigh"><joint name="{n}_hip_pitch" type="hinge" axis="0 1 0" range="-2 1"/>'
+                f'<geom type="box" size="0.05 0.05 0.18" pos="0 0 -0.2"/>'
+                f'<body name="{n}_shin" pos="0 0 -0.42"><joint name="{n}_knee" type="hinge" axis="0 1 0" '
+                f'range="0 2.5"/><geom type="box" size="0.04 0.04 0.18" pos="0 0 -0.2"/>'
+                f'<body name="{n}_foot" pos="0 0 -0.42"><joint name="{n}_ankle" type="hinge" axis="0 1 0" '
+                f'range="-1 1"/><geom type="box" size="0.1 0.05 0.03" pos="0.04 0 -0.03"/>'
+                f'</body></body></body></body>')
+
+    compiler = '<compiler angle="radian"/>' if radian else ""
+    return (f'<mujoco model="stick">{compiler}<worldbody><body name="pelvis" pos="0 0 1"><freejoint name="root"/>'
+            f'<geom type="box" size="0.08 0.12 0.06"/>'
+            f'<body name="torso" pos="0 0 0.1"><joint name="waist" type="hinge" axis="0 0 1" range="-1 1"/>'
+            f'<geom type="box" size="0.08 0.14 0.2" pos="0 0 0.2"/>'
+            f'<body name="head" pos="0 0 0.45"><joint name="neck" type="hinge" axis="0 1 0" range="-1 1"/>'
+            f'<geom type="sphere" size="0.1" pos="0 0 0.1"/></body>'
+            f'{arm(1, "left")}{arm(-1, "right")}</body>{leg(1, "left")}{leg(-1, "right")}</body></worldbody></mujoco>')
+
+
+def test_mjcf_uses_the_least_squares_fallback(tmp_path):
+    """An MJCF robot (placo reads only URDF) is solved by the fallback: arms out, on the floor."""
+    path = tmp_path / "stick.xml"
+    path.write_text(_stick_mjcf())
+    robot = RobotModel.load(path)
+    res = solve_tpose(robot)
+    assert res.report["solver"] == "dls"
+    q = robot.tpose
+    np.testing.assert_allclose(q, res.q)
+    for side, name in ((1, "left"), (-1, "right")):
+        roll = q[7 + robot.joint_index(f"{name}_shoulder_roll")]
+        assert roll == pytest.approx(side * np.pi / 2, abs=1e-3)  # the only way to hold this arm sideways
+        assert abs(res.report[f"{name}_arm"]["hand_height_error"]) < 1e-3
+    assert robot.geometry_vertices(q)[:, 2].min() == pytest.approx(0.0, abs=1e-9)
+    # MuJoCo's default angle unit is degrees: the same ranges then forbid raising the arms
+    path.write_text(_stick_mjcf(radian=False))
+    with pytest.raises(InputError, match="no T-pose is reachable"):
+        _ = RobotModel.load(path).tpose
