@@ -46,11 +46,12 @@ def cpu_clip(input_path, robot, out_path, settings, frames, correspondence) -> d
     return {"frames": 4}
 
 
-def calibrate(seconds: float) -> int:
-    """Iterations of :func:`_burn` that take about ``seconds`` here (single process)."""
-    n = 200
-    t0 = time.perf_counter()
-    _burn(n)
+def calibrate(seconds: float, probe: float = 1.0) -> int:
+    """Iterations of :func:`_burn` that take about ``seconds`` here (single process, ``probe`` s of probing)."""
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < probe:
+        _burn(100)
+        n += 100
     per = (time.perf_counter() - t0) / n
     return max(1, int(seconds / per))
 
@@ -61,6 +62,7 @@ def bench_workers(n_clips: int = 8, seconds: float = 1.5, workers: tuple[int, ..
     load_before = os.getloadavg()[0]
     iterations = calibrate(seconds)
     times: dict[int, float] = {}
+    clip_seconds: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         motions = tmp / "motions"
@@ -76,14 +78,17 @@ def bench_workers(n_clips: int = 8, seconds: float = 1.5, workers: tuple[int, ..
                                   pipeline=f"{__name__}:cpu_clip" if __name__ != "__main__" else "bench_batch:cpu_clip")
                 t0 = time.perf_counter()
                 report = run_batch(plan, LocalExecutor(workers=w), progress=False)
-                best = min(best, time.perf_counter() - t0)
+                wall = time.perf_counter() - t0
                 assert report.exit_code == 0, [o.error for o in report.outcomes if o.error]
+                if wall < best:
+                    best, clip_seconds[w] = wall, sum(o.seconds for o in report.outcomes)
             times[w] = best
     base = times[workers[0]]
     return {"clips": n_clips, "seconds_per_clip_target": seconds, "iterations": iterations,
             "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
             "cpus": len(os.sched_getaffinity(0)),
             "wall_s": {str(w): round(t, 3) for w, t in times.items()},
+            "clip_seconds_sum": {str(w): round(t, 3) for w, t in clip_seconds.items()},
             "speedup": {str(w): round(base / t, 3) for w, t in times.items()}}
 
 

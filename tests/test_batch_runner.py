@@ -137,3 +137,14 @@ def test_two_clips_with_one_output_name_are_refused(setup):
     np.savez(motions / "c0.npz", x=np.zeros(1))
     with pytest.raises(ConfigError, match="both be written"):
         _plan(setup)
+
+
+def test_outputs_inside_the_motion_folder_are_not_clips(setup):
+    motions, robot, _, _ = setup
+    out = motions / "results"
+    plan = plan_batch(motions, robot, output_root=out, recursive=True, limit=2, pipeline=FAKE)
+    assert [j.name for j in plan.jobs] == ["c0.bvh", "c1.bvh"]
+    run_batch(plan, LocalExecutor(workers=2), progress=False)
+    assert (out / "c0_tiny.npz").is_file() and (out / "batch_summary.json").is_file()
+    again = plan_batch(motions, robot, output_root=out, recursive=True, patterns=["*"], pipeline=FAKE)
+    assert [j.name for j in again.jobs] == ["c0.bvh", "c1.bvh", "c2.bvh"]

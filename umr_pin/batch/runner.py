@@ -124,6 +124,8 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
         settings that are not plain JSON values, a ``pipeline`` that cannot be imported.
     """
     frames = FrameSelection() if frames is None else frames
+    if limit is not None and limit < 1:
+        raise ConfigError(f"--limit is {limit}; expected a positive number of clips")
     settings = dict(settings or {})
     canonical_json(settings)  # fail now, not per clip
     resolve_pipeline(pipeline)
@@ -140,7 +142,9 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
     folder = Path(motion_folder).resolve()
     jobs: list[ClipJob] = []
     owners: dict[Path, str] = {}
-    for path in discover_clips(folder, patterns, recursive, limit):
+    # the outputs never count as clips, even when the output root lies inside the motion folder
+    clips = [p for p in discover_clips(folder, patterns, recursive) if not p.is_relative_to(root)]
+    for path in clips[:limit]:
         name = relative_name(path, folder)
         out = output_path_for(name, root, robot)
         if out in owners:
