@@ -168,17 +168,22 @@ def _segment_shares(slot_labels, robot, surf, points_world) -> dict:
 def bench_real(schedules: tuple[tuple[int, float], ...] = ((500, 1e-3), (100, 3e-3)), threads: int = 1,
                train_human: bool = False) -> list[dict]:
     """Anny -> G1 at N = 4096: geodesic time on the 13.7k-vertex body, training time and quality per
-    schedule ``(steps, lr)`` (all schedules in one process, on the same samples)."""
+    schedule ``(steps, lr)`` (all schedules in one process, on the same samples; 0 steps = the untrained
+    template, a baseline)."""
     body, hs, hf, slot_labels, robot, surf, rf = _real_pair()
     nb, wg, cg = _timed(lambda: geodesic_knn(body.template, body.faces, hs.points, hs.face_ids))
     hp, rp = hf.to_canonical(hs.points), rf.to_canonical(surf.points)
     rows = [{"geodesic_vertices": len(body.template), "geodesic_wall": wg, "geodesic_cpu": cg}]
     for st, lr in schedules:
-        settings = TrainSettings(steps=st, num_threads=threads, lr=lr, train_human=train_human)
-        (out, hist), w, c = _timed(lambda settings=settings: train_correspondence(hp, rp, nb, settings, progress=False))
+        if st == 0:  # baseline: no training, the template itself (recon = template at initialisation)
+            out, hist, w, c = hp, {"chamfer": np.full(1, np.nan)}, 0.0, 0.0
+        else:
+            settings = TrainSettings(steps=st, num_threads=threads, lr=lr, train_human=train_human)
+            (out, hist), w, c = _timed(lambda settings=settings: train_correspondence(hp, rp, nb, settings,
+                                                                                      progress=False))
         world = rf.from_canonical(out)
         rows.append({"steps": st, "lr": lr, "threads": threads, "train_human": train_human, "wall": round(w, 1), "cpu": round(c, 1),
-                     "ms_per_step_cpu": round(1e3 * c / st, 1),
+                     "ms_per_step_cpu": round(1e3 * c / max(st, 1), 1),
                      "chamfer_start": float(hist["chamfer"][0]), "chamfer_end": float(hist["chamfer"][-1]),
                      "normalized_chamfer": round(normalized_chamfer(out, rp, 1.0), 5),
                      "coverage_3pct": coverage(rp, out, 1.0),
