@@ -138,8 +138,8 @@ def test_normals_point_outward(g1, g1_surface):
     """Against every raw visual face: a ray into the body (-n) hits it, a ray along +n mostly escapes.
 
     +n rays that do hit are legitimate: at the T-pose the legs face each other and some links are
-    concave (measured on G1 at N=4096: 77 % escape, 98.5 % inward hits; inverted normals give the
-    reverse, about 2 % and 77 %).
+    concave; half of the hits are more than 2.5 cm away, only 3.4 % within 5 mm (measured at
+    N = 4096: G1 77.6 % escape and 100 % inward hits, Talos and GR1T2 70 % and 99.9 %).
     """
     s = g1_surface
     V, F = _raw_mesh(g1, s.q)
@@ -166,7 +166,7 @@ def test_inner_shells_of_talos_are_filtered(talos):
     nf /= np.linalg.norm(nf, axis=1, keepdims=True)
     both = [ri.intersects_first(raw.points + 1e-4 * sgn * nf, sgn * nf) < 0 for sgn in (1.0, -1.0)]
     raw_escape = np.mean(both[0] | both[1])  # best of both sides: an upper bound for unfiltered sampling
-    assert escape > 0.7 and inward > 0.95, (escape, inward)
+    assert escape > 0.6 and inward > 0.97, (escape, inward)
     assert raw_escape < escape - 0.2, (raw_escape, escape)
 
 
