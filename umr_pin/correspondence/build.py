@@ -15,8 +15,9 @@ snapped to the robot mesh (:func:`~.binding.bind_to_mesh`), which gives each slo
 normal. Human slots are the samples themselves (exactly on the template, face + weights known); in
 ``train_human`` mode they are the human reconstruction snapped to the template.
 
-With ``cache_path`` the result is stored under :func:`~.cache.cache_key` of every input and reused
-only when that key matches.
+With ``cache_path`` the result is stored under :func:`~.cache.cache_key` of every input (meshes,
+labels, centres, robot samples and hash, settings, seeds, the torch version) and reused only when that
+key matches.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from umr_pin.errors import InputError
 
@@ -152,7 +154,7 @@ def build_correspondence(template: np.ndarray, template_faces: np.ndarray, robot
     key = cache_key(template=tv, template_faces=tf, segment_labels=labels, human_center=hc,
                     robot_hash=str(robot_hash), robot_vertices=rv, robot_faces=rf, robot_face_links=links,
                     robot_samples=samples, robot_center=rc, settings=settings, human_seed=int(human_seed),
-                    oversample=int(oversample))
+                    oversample=int(oversample), torch=torch.__version__)
     if cache_path is not None:
         stored = load_correspondence(cache_path, key)
         if stored is not None:
