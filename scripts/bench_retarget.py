@@ -14,15 +14,21 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import site  # noqa: E402
-import timeit  # noqa: E402
-from pathlib import Path  # noqa: E402
+import site
+import timeit
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
+import numpy as np
+import pinocchio as pin
 
+from umr_pin.retarget.blocks import stack_residuals
 from umr_pin.retarget.collision import CollisionChecker
-from umr_pin.retarget.constraints import FloorCollision, FloorPoints, JointLimits, SelfCollision
+from umr_pin.retarget.constraints import (
+    FloorCollision,
+    FloorPoints,
+    JointLimits,
+    SelfCollision,
+)
 from umr_pin.retarget.ground import GroundAnchors, GroundContact
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.retarget.qp import QPSettings, StepQP
@@ -30,7 +36,6 @@ from umr_pin.retarget.self_contact import SelfContactPairs
 from umr_pin.retarget.smoothness import AccelerationSmoothness, VelocitySmoothness
 from umr_pin.retarget.step import FrameSolver
 from umr_pin.retarget.tracking import NormalTracking, PointTracking
-from umr_pin.retarget.blocks import stack_residuals
 
 
 def g1_paths() -> tuple[str, list[str]]:

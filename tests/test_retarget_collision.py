@@ -7,7 +7,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from umr_pin.retarget.collision import CollisionChecker, convex_hull_geometry, self_collision_pairs
+from umr_pin.retarget.collision import (
+    CollisionChecker,
+    convex_hull_geometry,
+    self_collision_pairs,
+)
 
 
 @pytest.fixture(scope="module")

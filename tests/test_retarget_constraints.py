@@ -8,8 +8,13 @@ import pytest
 
 from umr_pin.errors import ConfigError
 from umr_pin.retarget.collision import CollisionChecker
-from umr_pin.retarget.constraints import (ConstraintRows, FloorCollision, FloorPoints, JointLimits,
-                                          SelfCollision)
+from umr_pin.retarget.constraints import (
+    ConstraintRows,
+    FloorCollision,
+    FloorPoints,
+    JointLimits,
+    SelfCollision,
+)
 from umr_pin.retarget.points import BoundPoints
 
 

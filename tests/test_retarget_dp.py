@@ -9,7 +9,12 @@ import pinocchio as pin
 import pytest
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.dp import DPSettings, merge_bidirectional, transition_costs, viterbi
+from umr_pin.retarget.dp import (
+    DPSettings,
+    merge_bidirectional,
+    transition_costs,
+    viterbi,
+)
 
 
 @pytest.fixture(scope="module")

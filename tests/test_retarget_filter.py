@@ -8,8 +8,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.filter import (FilterSettings, filter_trajectory, smooth_columns, smooth_rotations,
-                                     temporal_summary)
+from umr_pin.retarget.filter import (
+    FilterSettings,
+    filter_trajectory,
+    smooth_columns,
+    smooth_rotations,
+    temporal_summary,
+)
 
 
 @pytest.fixture(scope="module")

@@ -48,7 +48,7 @@ def test_finite_differences_through_integrate(g1, rng, fd_jacobian):
     bp = random_points(model, 12, rng)
     q = random_q(model, rng)
     kin = bp.evaluate(model, data, q)
-    plus = lambda x, d: pin.integrate(model, x, d)  # noqa: E731
+    plus = lambda x, d: pin.integrate(model, x, d)
 
     def pos(x):
         pin.forwardKinematics(model, data, x)

@@ -8,7 +8,13 @@ from scipy.optimize import lsq_linear, minimize
 
 from umr_pin.errors import ConfigError
 from umr_pin.retarget.constraints import ConstraintRows
-from umr_pin.retarget.qp import (FLAG_FALLBACK, FLAG_RELAXED, FLAG_TRUST_REGION, QPSettings, StepQP)
+from umr_pin.retarget.qp import (
+    FLAG_FALLBACK,
+    FLAG_RELAXED,
+    FLAG_TRUST_REGION,
+    QPSettings,
+    StepQP,
+)
 
 NV = 35
 NO_TRUST = QPSettings(trust_radius=np.inf, max_rows=40)
@@ -163,7 +169,7 @@ def test_trust_region_with_rows_matches_the_cone_problem(rng):
     res = qp.solve(r, J, lb, ub, rows)
     assert res.flags == FLAG_TRUST_REGION
     H, g = J.T @ J + 0.01 * np.eye(NV), J.T @ r
-    f = lambda x: 0.5 * x @ H @ x + g @ x  # noqa: E731
+    f = lambda x: 0.5 * x @ H @ x + g @ x
     cons = [{"type": "ineq", "fun": lambda x: C @ x + 0.05, "jac": lambda x: C},
             {"type": "ineq", "fun": lambda x: 0.16 - x[6:] @ x[6:],
              "jac": lambda x: np.r_[np.zeros(6), -2 * x[6:]]}]

@@ -6,7 +6,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from umr_pin.retarget.smoothness import AccelerationSmoothness, VelocitySmoothness, dof_weights
+from umr_pin.retarget.smoothness import (
+    AccelerationSmoothness,
+    VelocitySmoothness,
+    dof_weights,
+)
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +37,7 @@ def test_finite_differences(g1, rng, fd_jacobian):
     w = dof_weights(g1, 1.0, 2.0, 3.0)
     for block in (VelocitySmoothness(qs[1], w), AccelerationSmoothness(qs[1], w, q_prev2=qs[0])):
         _, J = block.residual(g1, data, qs[2])
-        J_fd = fd_jacobian(lambda x: block.residual(g1, data, x)[0], qs[2],
+        J_fd = fd_jacobian(lambda x, b=block: b.residual(g1, data, x)[0], qs[2],
                            plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
         np.testing.assert_allclose(J, J_fd, atol=1e-6)
         assert np.abs(J[:6, :6] - np.diag(np.sqrt(block.cost * w[:6]))).max() > 1e-3  # root is not identity

@@ -50,7 +50,7 @@ def test_finite_differences(setup, rng, fd_jacobian):
               NormalTracking(points, idx, rng.normal(size=(10, 3)), weights=rng.uniform(0.1, 5, 10), cost=5.0)]
     for b in blocks:
         _, J = b.residual(model, data, q)
-        J_fd = fd_jacobian(lambda x: b.residual(model, data, x)[0], q,
+        J_fd = fd_jacobian(lambda x, b=b: b.residual(model, data, x)[0], q,
                            plus=lambda a, d: pin.integrate(model, a, d), ndx=model.nv)
         np.testing.assert_allclose(J, J_fd, atol=1e-6 * max(1.0, np.abs(J).max()))
     r, J = stack_residuals(blocks, model, data, q)
@@ -58,7 +58,7 @@ def test_finite_differences(setup, rng, fd_jacobian):
 
 
 def test_validation(setup):
-    model, data, points, q = setup
+    points = setup[2]
     with pytest.raises(InputError, match="targets"):
         PointTracking(points, [0, 1], np.zeros((3, 3)))
     with pytest.raises(InputError, match="weights"):

@@ -9,27 +9,87 @@ respect to the tangent of ``pin.integrate``, every residual row scaled by sqrt(c
 """
 
 from umr_pin.retarget.blocks import ResidualBlock, stack_residuals
-from umr_pin.retarget.collision import (CollisionChecker, CollisionSetDistances, Distances,
-                                        convex_hull_geometry)
-from umr_pin.retarget.constraints import (ConstraintRows, FloorCollision, FloorPoints, JointLimits,
-                                          SelfCollision)
-from umr_pin.retarget.dp import DPResult, DPSettings, merge_bidirectional, select_trajectory
-from umr_pin.retarget.filter import FilterSettings, filter_trajectory, smooth_columns, smooth_rotations
+from umr_pin.retarget.collision import (
+                                        CollisionChecker,
+                                        CollisionSetDistances,
+                                        Distances,
+                                        convex_hull_geometry,
+)
+from umr_pin.retarget.constraints import (
+                                        ConstraintRows,
+                                        FloorCollision,
+                                        FloorPoints,
+                                        JointLimits,
+                                        SelfCollision,
+)
+from umr_pin.retarget.dp import (
+                                        DPResult,
+                                        DPSettings,
+                                        merge_bidirectional,
+                                        select_trajectory,
+)
+from umr_pin.retarget.filter import (
+                                        FilterSettings,
+                                        filter_trajectory,
+                                        smooth_columns,
+                                        smooth_rotations,
+)
 from umr_pin.retarget.ground import GroundAnchors, GroundContact
 from umr_pin.retarget.points import BoundPoints, PointKinematics
-from umr_pin.retarget.qp import (FLAG_FALLBACK, FLAG_RELAXED, FLAG_TRUST_REGION, QPSettings, StepQP,
-                                 StepResult)
+from umr_pin.retarget.qp import (
+                                        FLAG_FALLBACK,
+                                        FLAG_RELAXED,
+                                        FLAG_TRUST_REGION,
+                                        QPSettings,
+                                        StepQP,
+                                        StepResult,
+)
 from umr_pin.retarget.self_contact import SelfContactPairs
-from umr_pin.retarget.smoothness import AccelerationSmoothness, VelocitySmoothness, dof_weights
+from umr_pin.retarget.smoothness import (
+                                        AccelerationSmoothness,
+                                        VelocitySmoothness,
+                                        dof_weights,
+)
 from umr_pin.retarget.step import FrameResult, FrameSolver, SolverSettings
 from umr_pin.retarget.tracking import NormalTracking, PointTracking
 
 __all__ = [
-    "AccelerationSmoothness", "BoundPoints", "CollisionChecker", "CollisionSetDistances", "ConstraintRows", "DPResult", "DPSettings",
-    "Distances", "FLAG_FALLBACK", "FLAG_RELAXED", "FLAG_TRUST_REGION", "FilterSettings", "FloorCollision",
-    "FloorPoints", "FrameResult", "FrameSolver", "GroundAnchors", "GroundContact", "JointLimits",
-    "NormalTracking", "PointKinematics", "PointTracking", "QPSettings", "ResidualBlock", "SelfCollision",
-    "SelfContactPairs", "SolverSettings", "StepQP", "StepResult", "VelocitySmoothness", "convex_hull_geometry",
-    "dof_weights", "filter_trajectory", "merge_bidirectional", "select_trajectory", "smooth_columns",
-    "smooth_rotations", "stack_residuals",
+                                        "FLAG_FALLBACK",
+                                        "FLAG_RELAXED",
+                                        "FLAG_TRUST_REGION",
+                                        "AccelerationSmoothness",
+                                        "BoundPoints",
+                                        "CollisionChecker",
+                                        "CollisionSetDistances",
+                                        "ConstraintRows",
+                                        "DPResult",
+                                        "DPSettings",
+                                        "Distances",
+                                        "FilterSettings",
+                                        "FloorCollision",
+                                        "FloorPoints",
+                                        "FrameResult",
+                                        "FrameSolver",
+                                        "GroundAnchors",
+                                        "GroundContact",
+                                        "JointLimits",
+                                        "NormalTracking",
+                                        "PointKinematics",
+                                        "PointTracking",
+                                        "QPSettings",
+                                        "ResidualBlock",
+                                        "SelfCollision",
+                                        "SelfContactPairs",
+                                        "SolverSettings",
+                                        "StepQP",
+                                        "StepResult",
+                                        "VelocitySmoothness",
+                                        "convex_hull_geometry",
+                                        "dof_weights",
+                                        "filter_trajectory",
+                                        "merge_bidirectional",
+                                        "select_trajectory",
+                                        "smooth_columns",
+                                        "smooth_rotations",
+                                        "stack_residuals",
 ]

@@ -111,7 +111,7 @@ class Distances:
     joint2: np.ndarray
     pair_index: np.ndarray
 
-    def select(self, mask_or_idx: np.ndarray) -> "Distances":
+    def select(self, mask_or_idx: np.ndarray) -> Distances:
         """The pairs selected by a boolean mask or index array."""
         return Distances(*(np.asarray(a)[mask_or_idx] for a in (self.phi, self.witness1, self.witness2,
                                                                   self.normal, self.joint1, self.joint2,
@@ -158,7 +158,7 @@ class CollisionChecker:
     def build(cls, model: pin.Model, collision_model: pin.GeometryModel, z_floor: float = 0.0,
               floor: bool = True, self_collision: bool = True, q_ref: np.ndarray | None = None,
               min_clearance: float = 0.0, convex: bool = True,
-              tolerance: float = 1e-8) -> "CollisionChecker":
+              tolerance: float = 1e-8) -> CollisionChecker:
         """Hulls of ``collision_model`` (``convex``), a floor at ``z_floor`` and the candidate pairs.
 
         ``q_ref`` (default: none) drops self pairs that are closer than ``min_clearance`` there.

@@ -18,14 +18,18 @@ SelfCollision (convex hulls of non-adjacent links, same row form, pairs with phi
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import ConfigError, InputError
-from umr_pin.retarget.collision import CollisionChecker, CollisionSetDistances, Distances
+from umr_pin.retarget.collision import (
+    CollisionChecker,
+    CollisionSetDistances,
+    Distances,
+)
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 log = logging.getLogger(__name__)
@@ -69,7 +73,7 @@ class ConstraintRows:
         return int(self.A.shape[0])
 
     @classmethod
-    def empty(cls, nv: int, name: str = "") -> "ConstraintRows":
+    def empty(cls, nv: int, name: str = "") -> ConstraintRows:
         return cls(np.zeros((0, nv)), np.zeros(0), np.zeros(0), name)
 
     def violation(self, dq: np.ndarray) -> float:
@@ -93,7 +97,7 @@ class JointLimits:
 
     @classmethod
     def from_model(cls, model: pin.Model, overrides: Mapping[str, tuple[float, float]] | None = None,
-                   source: str = "joint_limits") -> "JointLimits":
+                   source: str = "joint_limits") -> JointLimits:
         """The model's limits, intersected with ``overrides`` ``{joint name: (lo, hi)}`` (radians/metres).
 
         Raises :class:`ConfigError` for an unknown joint, a non-scalar joint, or an empty intersection.

@@ -69,7 +69,7 @@ def transition_costs(model: pin.Model, candidates: np.ndarray, dof_weights: np.n
 
     ``candidates`` is (S, T, nq).
     """
-    S, T, nq = candidates.shape
+    S, T, _ = candidates.shape
     w = np.ones(model.nv) if dof_weights is None else np.asarray(dof_weights, dtype=float)
     if w.shape != (model.nv,):
         raise InputError(f"transition_costs: dof_weights must be ({model.nv},), got {w.shape}")

@@ -22,9 +22,9 @@ Afterwards the joints are clipped to their limits; the floor is NOT re-checked h
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from math import comb
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin

@@ -95,7 +95,7 @@ class PointKinematics:
     normals: np.ndarray
     Jp: np.ndarray = field(repr=False)
     Jn: np.ndarray = field(repr=False)
-    points: "BoundPoints | None" = field(default=None, repr=False, compare=False)
+    points: BoundPoints | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -142,14 +142,14 @@ class BoundPoints:
         object.__setattr__(self, "_starts", np.searchsorted(inv[order], np.arange(len(uniq) + 1)))
 
     def __len__(self) -> int:
-        return int(len(self.joint_ids))
+        return len(self.joint_ids)
 
     def check_model(self, model: pin.Model) -> None:
         """Raise :class:`InputError` when a parent joint does not exist in ``model``."""
         if len(self) and (self.joint_ids.min() < 0 or self.joint_ids.max() >= model.njoints):
             raise InputError(f"BoundPoints: joint ids must lie in 0..{model.njoints - 1} for model {model.name!r}")
 
-    def subset(self, idx: np.ndarray) -> "BoundPoints":
+    def subset(self, idx: np.ndarray) -> BoundPoints:
         """The bound points ``idx`` (any integer index array or boolean mask)."""
         idx = np.arange(len(self))[np.asarray(idx)]
         names = tuple(self.names[i] for i in idx) if self.names else ()

@@ -28,8 +28,8 @@ Flag 2 alone means the trust region was active.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from proxsuite import proxqp
