@@ -135,15 +135,17 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
             raise InputError(f"--correspondence {correspondence} does not exist; expected a correspondence .npz")
         load_correspondence(correspondence)  # a broken file fails once here, not in every worker
     root = Path(default_output_root(robot) if output_root is None else output_root).resolve()
+    folder = Path(motion_folder).resolve()
+    # the outputs never count as clips, even when the output root lies inside the motion folder
+    clips = [p for p in discover_clips(folder, patterns, recursive) if not p.is_relative_to(root)]
+    if Path(str(robot)).suffix.lower() in (".urdf", ".xml", ".toml") and Path(str(robot)).is_file():
+        robot = str(Path(str(robot)).resolve())  # workers may run elsewhere (another folder, another node)
     context = BatchContext(robot=str(robot), robot_hash=robot_description_hash(robot) if robot_hash is None else robot_hash,
                            correspondence_path=None if correspondence is None else str(correspondence),
                            correspondence_key=correspondence_key(correspondence), pipeline=pipeline)
     s_hash = settings_hash(settings, frames, context)
-    folder = Path(motion_folder).resolve()
     jobs: list[ClipJob] = []
     owners: dict[Path, str] = {}
-    # the outputs never count as clips, even when the output root lies inside the motion folder
-    clips = [p for p in discover_clips(folder, patterns, recursive) if not p.is_relative_to(root)]
     for path in clips[:limit]:
         name = relative_name(path, folder)
         out = output_path_for(name, root, robot)
