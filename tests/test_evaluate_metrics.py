@@ -247,6 +247,26 @@ def test_fidelity_is_zero_on_the_bound_points_and_the_offset_over_height(g1):
         assert fid["segments"]["torso"]["position_error_mean"] == pytest.approx(expected, abs=1e-9)
 
 
+@pytest.mark.parametrize("robot_gap, labels, expected", [
+    (0.01, ("leftHand", "torso"), 1.0),       # source hand on the chest, robot hand on the chest: kept
+    (0.10, ("leftHand", "torso"), 0.0),       # robot hand 10 cm off the chest: lost
+    (0.01, ("leftHand", "leftForeArm"), None),  # adjacent segments are never contacts
+])
+def test_source_self_contacts_kept_by_the_robot(g1, robot_gap, labels, expected):
+    ev = RobotEvaluator(g1, EvalSettings(self_collision=False))
+    qs = np.repeat(_standing(g1)[None], 3, axis=0)
+    local = np.array([[0.0, 0.0, 0.0], [robot_gap, 0.0, 0.0]])  # two robot points on the pelvis
+    src = np.array([[0.0, 0.0, 1.0], [0.015, 0.0, 1.0]])  # 1.5 cm apart: a contact at 2 cm
+    faces = np.array([[0, 0, 0], [1, 1, 1]])
+    motion = SurfaceMotion(src, faces, None, FPS, 3, lambda ids: np.repeat(src[None], len(ids), axis=0))
+    corr = PointCorrespondence(np.array([1, 1]), local, None, np.array([0, 1]), np.tile([1.0, 0, 0], (2, 1)),
+                               np.array([INDEX[labels[0]], INDEX[labels[1]]]))
+    rep = ev.evaluate(_traj(g1, qs), source=motion, correspondence=corr)
+    sc = rep.metrics["fidelity"]["self_contacts"]
+    assert sc["source_pairs"] == (0 if expected is None else 3)
+    assert sc["recall"] == expected
+
+
 def test_correspondence_without_source_is_an_error(g1, evaluator):
     qs = np.repeat(_standing(g1)[None], 2, axis=0)
     corr = PointCorrespondence(np.array([1]), np.zeros((1, 3)), None, np.array([0]), np.array([[1.0, 0, 0]]),

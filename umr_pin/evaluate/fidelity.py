@@ -11,6 +11,12 @@ triangle and barycentric weights on the source mesh).  At robot frame t showing 
 
 The source is scaled about the world origin (the floor stays at z = 0).  Reported overall and per
 segment label: mean and p95 of ``e`` (unitless, fraction of the robot height) and mean of ``a``.
+
+Self-contact preservation: at each frame the source contacts are the pairs (i, k) of bound source
+points closer than ``contact_dist`` (scaled metres; k-d tree ``query_pairs``) whose segments are
+labelled, different and not adjacent (:data:`umr_pin.sources.segments.ADJACENT`); the robot keeps
+one when ``|p_i - p_k| < keep_dist``.  Reported: the number of source contact pairs over the clip,
+the share kept (recall) and the kept share per frame.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import pinocchio as pin
 
 from umr_pin.correspondence.binding import interpolate, vertex_normals
 from umr_pin.errors import InputError
-from umr_pin.sources.segments import SEGMENTS
+from umr_pin.sources.segments import SEGMENTS, adjacency_matrix
 
 
 @dataclass(frozen=True)
@@ -55,11 +61,29 @@ class PointCorrespondence:
                                  f"expected {n} like robot_joint")
 
 
-def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointCorrespondence) -> dict:
-    """Position and normal errors of the correspondence over configurations ``qs`` (T, nq).
+def _contact_pairs(y: np.ndarray, seg: np.ndarray, allowed: np.ndarray, contact_dist: float) -> np.ndarray:
+    """(m, 2) pairs of points ``y`` (N, 3) closer than ``contact_dist`` whose segment pair is ``allowed``."""
+    from scipy.spatial import cKDTree
 
-    ``source_ids`` (T,) gives the source frame of each robot frame.
+    pairs = cKDTree(y).query_pairs(contact_dist, output_type="ndarray")
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2)
+    a, b = seg[pairs[:, 0]], seg[pairs[:, 1]]
+    ok = (a >= 0) & (b >= 0)
+    ok[ok] = allowed[a[ok], b[ok]]
+    return pairs[ok]
+
+
+def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointCorrespondence,
+             contact_dist: float = 0.02, keep_dist: float = 0.03) -> dict:
+    """Position / normal errors and self-contact preservation over configurations ``qs`` (T, nq).
+
+    ``source_ids`` (T,) gives the source frame of each robot frame; ``contact_dist`` and
+    ``keep_dist`` are the source contact and robot keep distances (metres, robot scale).
     """
+    seg_all = np.asarray(corr.segment, dtype=np.int64)
+    allowed = ~adjacency_matrix()
+    n_src, n_kept, kept_series = 0, 0, []
     model, data = robot.model, robot.model.createData()
     H = float(robot.height)
     faces = np.asarray(source.faces)
@@ -74,6 +98,10 @@ def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointC
             o = np.stack([data.oMi[j].translation for j in range(model.njoints)])[joint]
             p = np.einsum("nij,nj->ni", R, corr.robot_local) + o
             errs.append(np.linalg.norm(p - y[k], axis=1) / H)
+            pairs = _contact_pairs(y[k], seg_all, allowed, contact_dist)
+            kept = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1) < keep_dist
+            n_src, n_kept = n_src + len(pairs), n_kept + int(kept.sum())
+            kept_series.append(kept.mean() if len(pairs) else np.nan)
             if corr.robot_normal is not None:
                 n_src = interpolate(vertex_normals(verts[k], faces), faces, corr.source_face, corr.source_barycentric)
                 n_src /= np.maximum(np.linalg.norm(n_src, axis=1, keepdims=True), 1e-12)
@@ -84,7 +112,11 @@ def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointC
     a = np.stack(angs) if angs else None
     out = {"position_error_mean": float(e.mean()), "position_error_p95": float(np.percentile(e, 95)),
            "normal_angle_mean_deg": float(a.mean()) if a is not None else None,
-           "unit": "fraction of robot height", "segments": {}, "series": e.mean(axis=1)}
+           "unit": "fraction of robot height", "segments": {}, "series": e.mean(axis=1),
+           "self_contacts": {"source_pairs": n_src, "kept": n_kept,
+                             "recall": n_kept / n_src if n_src else None,
+                             "contact_dist": contact_dist, "keep_dist": keep_dist,
+                             "kept_share_per_frame": np.asarray(kept_series)}}
     seg = np.asarray(corr.segment)
     for label in np.unique(seg):
         sel = seg == label

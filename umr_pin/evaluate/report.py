@@ -14,7 +14,8 @@ smoothness        joint velocity / acceleration / jerk p95 and max              
 foot_sliding      horizontal speed of the feet's lowest points in contact (m/s)       :mod:`.feet`
 contacts          source ground-contact recall / precision (with a source)            :mod:`.source_contacts`
 root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
-fidelity          bound-point position / normal errors (with a correspondence)        :mod:`.fidelity`
+fidelity          bound-point position / normal errors and source self-contacts kept    :mod:`.fidelity`
+                  (with a correspondence)
 ================= =================================================================== ============
 """
 
@@ -54,6 +55,8 @@ class EvalSettings:
         contact_height: a foot is in contact when its lowest point is below this height (m).
         contact_vz: ... and its vertical speed below this (m/s).
         self_collision: compute self-penetration (coal, ~1-3 ms per frame).
+        self_contact_dist: source bound points closer than this are in self-contact (m, robot scale).
+        self_contact_keep: ... and the robot keeps the contact when its points are closer than this (m).
         scale: human-to-robot scale for the root path; ``None`` = robot height / source template height.
     """
 
@@ -63,6 +66,8 @@ class EvalSettings:
     contact_height: float = 0.05
     contact_vz: float = 0.3
     self_collision: bool = True
+    self_contact_dist: float = 0.02
+    self_contact_keep: float = 0.03
     scale: float | None = None
 
 
@@ -207,6 +212,19 @@ class RobotEvaluator:
             raise InputError("evaluate: a correspondence needs the source motion it refers to (source=...)")
         return ClipReport(_json_safe(metrics), series)
 
+    def _scale(self, source, correspondence) -> float:
+        """Human-to-robot scale: the setting, else the correspondence's, else robot / template height."""
+        if self.settings.scale is not None:
+            return float(self.settings.scale)
+        if correspondence is not None:
+            return float(correspondence.scale)
+        tz = np.asarray(source.template)[:, 2]
+        h = float(tz.max() - tz.min())
+        if h <= 1e-6:
+            log.warning("the source template is flat; the root path is compared at scale 1")
+            return 1.0
+        return self.robot.height / h
+
     def _source_metrics(self, traj, qs, tracks, source, correspondence, series) -> dict:
         from umr_pin.evaluate.source_contacts import (contact_preservation, root_path_deviation, source_foot_tracks,
                                                       source_frames, source_pelvis)
@@ -220,14 +238,15 @@ class RobotEvaluator:
         else:
             out["contacts"] = None
             log.info("source has no segment labels; ground-contact preservation skipped")
-        tz = np.asarray(source.template)[:, 2]
-        scale = s.scale if s.scale is not None else self.robot.height / float(tz.max() - tz.min())
+        scale = self._scale(source, correspondence)
         out["root_path"] = _pop_series(root_path_deviation(qs[:, :3], source_pelvis(source, ids), scale),
                                        "root_path_deviation", series)
         if correspondence is not None:
             from umr_pin.evaluate.fidelity import fidelity
 
-            out["fidelity"] = _pop_series(fidelity(self.robot, qs, source, ids, correspondence), "fidelity", series)
+            fid = fidelity(self.robot, qs, source, ids, correspondence, s.self_contact_dist, s.self_contact_keep)
+            series["self_contacts_kept"] = fid["self_contacts"].pop("kept_share_per_frame")
+            out["fidelity"] = _pop_series(fid, "fidelity", series)
         return out
 
 
@@ -248,6 +267,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("jerk_p95", ("smoothness", "jerk", "p95"), "rad/s3"),
     ("slide_mean", ("foot_sliding", "mean"), "m/s"),
     ("contact_recall", ("contacts", "recall"), ""),
+    ("self_contact_recall", ("fidelity", "self_contacts", "recall"), ""),
     ("root_dev_max", ("root_path", "max"), "m"),
     ("fidelity_mean", ("fidelity", "position_error_mean"), "H"),
 )
