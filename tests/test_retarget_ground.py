@@ -45,3 +45,20 @@ def test_anchors(g1, rng, fd_jacobian):
     J_fd = fd_jacobian(lambda x: block.residual(g1, data, x)[0], q,
                        plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
     np.testing.assert_allclose(J, J_fd, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+def test_anchor_tracker_keeps_targets_while_anchored():
+    from umr_pin.retarget.ground import AnchorTracker
+
+    tr = AnchorTracker(z_floor=0.01)
+    a0 = tr.update([3, 7], np.array([[1.0, 2.0, 0.3], [4.0, 5.0, 0.2]]))
+    np.testing.assert_allclose(a0, [[1.0, 2.0, 0.01], [4.0, 5.0, 0.01]])
+    # point 3 stays (its anchor does not follow the robot), 7 leaves, 9 enters
+    a1 = tr.update([9, 3], np.array([[0.5, 0.5, 0.0], [1.3, 2.2, 0.0]]))
+    np.testing.assert_allclose(a1, [[0.5, 0.5, 0.01], [1.0, 2.0, 0.01]])
+    assert set(tr.anchors) == {3, 9}
+    # 7 re-enters: a fresh anchor at the current point
+    a2 = tr.update([7], np.array([[6.0, 6.0, 1.0]]))
+    np.testing.assert_allclose(a2, [[6.0, 6.0, 0.01]])
+    tr.reset()
+    assert tr.anchors == {}

@@ -34,7 +34,7 @@ from umr_pin.retarget.filter import (
                                         smooth_columns,
                                         smooth_rotations,
 )
-from umr_pin.retarget.ground import GroundAnchors, GroundContact
+from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 from umr_pin.retarget.qp import (
                                         FLAG_FALLBACK,

@@ -13,7 +13,7 @@ anchors cost 25 with w_i = s_i^2 (row scale 5 s_i), s_i the contact strength in 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -70,3 +70,44 @@ class GroundAnchors(PointTracking):
     """
 
     cost: float = GROUND_ANCHOR_COST
+
+
+@dataclass
+class AnchorTracker:
+    """No-slip anchor targets over one pass (forward or backward): create a new tracker per pass.
+
+    When point i enters the anchored set its anchor becomes the robot's current position of that
+    point (at the warm-start pose of the frame) with z set to ``z_floor``; it stays fixed while i
+    remains anchored and is forgotten when i leaves (the reference's rule).
+
+    Attributes:
+        z_floor: floor height, metres.
+        anchors: point index -> (3,) anchor position, metres (the state).
+    """
+
+    z_floor: float = 0.0
+    anchors: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def update(self, active: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """Anchors (K, 3) of the anchored points ``active`` (K,) this frame.
+
+        ``current`` (K, 3) is the robot position of those points at the warm start (used only for
+        points entering the set).
+        """
+        active = np.asarray(active, dtype=np.int64).reshape(-1)
+        current = np.asarray(current, dtype=float).reshape(len(active), 3)
+        keep = set(active.tolist())
+        for i in [i for i in self.anchors if i not in keep]:
+            del self.anchors[i]
+        out = np.empty((len(active), 3))
+        for k, i in enumerate(active.tolist()):
+            if i not in self.anchors:
+                a = current[k].copy()
+                a[2] = self.z_floor
+                self.anchors[i] = a
+            out[k] = self.anchors[i]
+        return out
+
+    def reset(self) -> None:
+        """Forget every anchor (start of a pass)."""
+        self.anchors.clear()
