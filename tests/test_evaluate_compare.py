@@ -111,6 +111,16 @@ def test_b_at_twice_the_rate_is_resampled_onto_a(g1, evaluator, qs):
     assert res["joints"]["max"] < 1e-9  # every A frame is an exact B frame
 
 
+def test_frame_ids_align_a_clip_that_starts_later(g1, evaluator, qs):
+    ids = np.arange(len(qs))
+    a = Trajectory.from_qpos(qs, g1.joint_names, FPS, frame_ids=ids)
+    b = Trajectory.from_qpos(qs[5:], g1.joint_names, FPS, frame_ids=ids[5:])
+    res = compare(a, b, g1, evaluator, metrics=False)
+    assert res["frames"] == len(qs) - 5 and res["joints"]["max"] == 0.0
+    by_time = compare(a, b, g1, evaluator, metrics=False, by="time")
+    assert by_time["frames"] == len(qs) - 5 and by_time["joints"]["max"] > 0.01
+
+
 def test_quaternion_angle_is_sign_blind():
     q = np.array([[0.0, 0.0, np.sin(0.2), np.cos(0.2)]])
     assert quat_angle(q, -q)[0] == pytest.approx(0.0, abs=1e-12)

@@ -2,7 +2,8 @@
 
 Either file may be a umr-pin result or another tool's output (UMR npz, GMR pkl, holosoma npz,
 BeyondMimic/LAFAN1 CSV, ProtoMotions npz; detected from the content).  B is resampled to A's frame
-rate and both are cut to their common length.
+rate; rows are matched by stored source frame ids when both files have them, else by time from the
+first frames (``--align``).
 
 Examples::
 
@@ -35,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", default=None, metavar="OUT", help="write the comparison as JSON (atomically)")
     p.add_argument("--plots", default=None, metavar="DIR",
                    help="write PNG plots: joints.png (joints that differ most), metrics.png (bars per metric)")
+    p.add_argument("--align", choices=("auto", "time", "frame_ids"), default="auto",
+                   help="match rows by time from the first frames, or by stored source frame ids "
+                        "(default auto: frame ids when both files have them)")
     p.add_argument("--check-mjcf", action="store_true",
                    help="also cross-check forward kinematics of --mjcf (MuJoCo) against the robot model "
                         "(needs the [mujoco] extra) and report the largest body position difference")
@@ -82,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     ev = RobotEvaluator(robot, EvalSettings(self_collision=not args.no_self_collision))
     if source is not None and a.frame_ids is None and b.frame_ids is None:
         log.info("neither file stores source frame ids; source frames are matched by time")
-    result = compare(a, b, robot, ev, source)
+    result = compare(a, b, robot, ev, source, by=args.align)
     series = result.pop("_series")
     print(format_comparison(result))
     if args.check_mjcf:

@@ -1,8 +1,9 @@
 """Comparison of two trajectories of the same robot (ours or other tools'): joints, bodies, metrics.
 
 Alignment: both trajectories are mapped by joint name to the robot's model order, ``B`` is resampled
-to ``A``'s frame rate (lerp / slerp, :meth:`Trajectory.resample`) and both are cut to the common
-duration from their first frames, so row t of each is the time ``t / fps``.
+to ``A``'s frame rate (lerp / slerp, :meth:`Trajectory.resample`); then the rows are matched by the
+source frame ids when both files store them (e.g. two retargets of different parts of one clip),
+else both are cut to the common duration from their first frames (row t is the time ``t / fps``).
 
 With ``q^A_t``, ``q^B_t`` (T, nq) aligned:
 
@@ -25,17 +26,41 @@ from umr_pin.evaluate.report import RobotEvaluator, SUMMARY_COLUMNS, metric_valu
 log = logging.getLogger(__name__)
 
 
-def align(a, b):
-    """(A, B) at A's frame rate, cut to their common number of frames."""
+def _increasing(ids) -> bool:
+    return ids is not None and len(ids) > 0 and bool(np.all(np.diff(ids) > 0))
+
+
+def align(a, b, by: str = "auto"):
+    """(A, B) at A's frame rate on common rows.
+
+    ``by="time"``: both from their first frame, cut to the shorter.  ``by="frame_ids"``: the rows
+    whose source frame ids (after resampling) appear in both.  ``"auto"`` uses the frame ids when
+    both trajectories carry strictly increasing ones that overlap, else time.
+    """
+    from umr_pin.errors import InputError
+    from umr_pin.io.readers import Trajectory
+
+    if by not in ("auto", "time", "frame_ids"):
+        raise InputError(f"compare: alignment {by!r} is unknown; expected 'auto', 'time' or 'frame_ids'")
     b = b.resample(a.fps) if b.fps != a.fps else b
+    pick = lambda t, rows: Trajectory(t.root_pos[rows], t.root_quat_xyzw[rows], t.joints[rows],  # noqa: E731
+                                      t.joint_names, t.fps, t.source,
+                                      None if t.frame_ids is None else t.frame_ids[rows])
+    usable = _increasing(a.frame_ids) and _increasing(b.frame_ids)
+    if by == "frame_ids" and not usable:
+        raise InputError("compare: aligning by frame ids needs both trajectories to store increasing frame ids")
+    if usable and by in ("auto", "frame_ids"):
+        common, ia, ib = np.intersect1d(a.frame_ids, b.frame_ids, return_indices=True)
+        if len(common):
+            if len(common) != max(a.n_frames, b.n_frames):
+                log.info("comparing the %d rows whose source frames appear in both files", len(common))
+            return pick(a, ia), pick(b, ib)
+        if by == "frame_ids":
+            raise InputError("compare: the two trajectories share no source frame id")
     T = min(a.n_frames, b.n_frames)
     if a.n_frames != b.n_frames:
         log.info("comparing the first %d frames (A has %d, B %d at %g fps)", T, a.n_frames, b.n_frames, a.fps)
-    from umr_pin.io.readers import Trajectory
-
-    cut = lambda t: Trajectory(t.root_pos[:T], t.root_quat_xyzw[:T], t.joints[:T], t.joint_names, t.fps,  # noqa: E731
-                               t.source, None if t.frame_ids is None else t.frame_ids[:T])
-    return cut(a), cut(b)
+    return pick(a, slice(0, T)), pick(b, slice(0, T))
 
 
 def body_positions(robot, qs: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
@@ -59,7 +84,8 @@ def quat_angle(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
     return (Rotation.from_quat(qa).inv() * Rotation.from_quat(qb)).magnitude()
 
 
-def compare(a, b, robot, evaluator: RobotEvaluator | None = None, source=None, metrics: bool = True) -> dict:
+def compare(a, b, robot, evaluator: RobotEvaluator | None = None, source=None, metrics: bool = True,
+            by: str = "auto") -> dict:
     """Differences between trajectories ``a`` and ``b`` of ``robot`` (see the module docstring).
 
     Returns:
@@ -70,7 +96,7 @@ def compare(a, b, robot, evaluator: RobotEvaluator | None = None, source=None, m
         :data:`umr_pin.evaluate.report.SUMMARY_COLUMNS` (depths in cm).
     """
     ev = evaluator or RobotEvaluator(robot)
-    a, b = align(a, b)
+    a, b = align(a, b, by)
     qa, qb = ev.configurations(a), ev.configurations(b)
     d = np.abs(qa[:, 7:] - qb[:, 7:])
     names = robot.joint_names
