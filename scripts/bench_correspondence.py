@@ -112,9 +112,9 @@ def bench_step(n: int = 4096, steps: int = 20, threads: int = 1) -> dict:
     rs = sample_even(human.vertices * [0.8, 0.8, 0.75], human.faces, n, 9000)
     nb = geodesic_knn(human.vertices, human.faces, hs.points, hs.face_ids)
     out = {}
-    train_correspondence(hs.points, rs.points, nb, TrainSettings(steps=2, num_threads=threads), progress=False)
+    train_correspondence(hs.points, rs.points, nb, TrainSettings(num_points=n, steps=2, num_threads=threads), progress=False)
     for sparse in (True, False):
-        settings = TrainSettings(steps=steps, num_threads=threads, sparse_backward=sparse)
+        settings = TrainSettings(num_points=n, steps=steps, num_threads=threads, sparse_backward=sparse)
         _, w, c = _timed(lambda settings=settings: train_correspondence(hs.points, rs.points, nb, settings,
                                                                              progress=False))
         out["sparse" if sparse else "dense"] = {"wall_ms": round(1e3 * w / steps, 1), "cpu_ms": round(1e3 * c / steps, 1)}

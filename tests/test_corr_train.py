@@ -82,9 +82,11 @@ def test_bad_settings_and_inputs_are_rejected(pair):
     with pytest.raises(ConfigError):
         TrainSettings(lr=-1.0)
     with pytest.raises(InputError):
-        train_correspondence(human, robot, nb[:10], TrainSettings(steps=1), progress=False)
+        train_correspondence(human, robot, nb[:10], TrainSettings(num_points=N, steps=1), progress=False)
     with pytest.raises(InputError):
-        train_correspondence(human[:, :2], robot, nb, TrainSettings(steps=1), progress=False)
+        train_correspondence(human[:, :2], robot, nb, TrainSettings(num_points=N, steps=1), progress=False)
+    with pytest.raises(InputError, match="num_points"):
+        train_correspondence(human, robot, nb, TrainSettings(steps=1), progress=False)
 
 
 def test_fast_schedule_and_edge_list_input(pair):

@@ -182,6 +182,9 @@ def train_correspondence(human_points: np.ndarray, robot_points: np.ndarray, edg
     template = _cloud(human_points, "human_points")
     robot = _cloud(robot_points, "robot_points")
     n = len(template)
+    if n != s.num_points:
+        raise InputError(f"human_points holds {n} points but TrainSettings.num_points is {s.num_points}; "
+                         "sample the template with num_points points")
     edge_loss = losses.EdgeSmoothness(_edge_list(edges, n).numpy(), n)
     previous_threads = torch.get_num_threads()
     if s.num_threads:
