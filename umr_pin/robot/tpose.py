@@ -58,13 +58,15 @@ class TPoseSettings:
 
     Attributes:
         solver: ``"auto"`` (placo for URDF, else DLS), ``"placo"`` or ``"dls"``.
-        iterations: maximum solver steps.
-        step_tolerance: stop when the largest joint step is below this (rad or m).
+        iterations: maximum solver steps (placo QP steps; residual evaluations of the fallback).
+        step_tolerance: stop when the largest joint step is below this (rad or m; the fallback's
+            relative ``xtol``).
         orientation_weight: weight of the foot orientation residuals (per rad).
         arm_vertical_weight: weight of the vertical error of the arm key points relative to the
             horizontal one (an arm whose limits forbid pointing sideways stays horizontal).
         posture_weight: weight pulling free joints to their neutral value (per rad).
-        damping: Levenberg damping of the DLS fallback.
+        damping: placo regularisation task weight (squared joint step), which keeps its steps small
+            in directions the tasks do not constrain.
         straight_leg_deg: a q0 leg whose thigh and shin are within this of -z is kept as it is.
         max_segment_deg: refuse when an upper arm or forearm is further than this from horizontal,
             or a thigh/shin further than this from vertical.
@@ -104,7 +106,8 @@ class TPoseTargets:
         positions: (frame name, target (3,), axis weights (3,)) position tasks: the error on
             x, y, z is multiplied by the weights (arms weigh height most; the hand only by height).
         orientations: (frame name, target rotation (3, 3)) orientation tasks.
-        fixed: registry joints and their values (not solved).
+        fixed: joints not solved and their values: the registry ``[tpose]`` joints, and the torso
+            and head joints at their q0 values.
         posture: free joint name -> neutral value.
     """
 
@@ -318,7 +321,7 @@ def _solve_placo(robot, targets: TPoseTargets, settings: TPoseSettings) -> tuple
         posture = solver.add_joints_task()
         posture.set_joints(dict(targets.posture))
         posture.configure("posture", "soft", settings.posture_weight ** 2)
-    solver.add_regularization_task(settings.damping)  # the same Levenberg damping as the DLS fallback
+    solver.add_regularization_task(settings.damping)  # small steps where the tasks leave freedom
     names = robot.joint_names
     last = np.array([pw.get_joint(n) for n in names])
     steps = 0
@@ -399,7 +402,9 @@ def _solve_dls(robot, targets: TPoseTargets, settings: TPoseSettings) -> tuple[n
         return _residual(robot, targets, settings, full(x), data)[1][:, 6 + free]
 
     x0 = np.clip(base[ROOT_NQ + free], lo, hi)
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
+    # tr_solver="lsmr": the default dense SVD of scipy's threaded OpenBLAS took 0.1 s per step on a
+    # loaded 2-core machine (0.5 ms single-threaded); LSMR on ~100 x 50 costs well under a millisecond
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0, tr_solver="lsmr",
                         xtol=settings.step_tolerance, ftol=1e-12, gtol=1e-12, max_nfev=settings.iterations)
     return _clip_free(robot, full(sol.x), targets.fixed), int(sol.njev or sol.nfev)
 
@@ -441,6 +446,26 @@ def _body_points(robot, limbs: Limbs, q: np.ndarray) -> tuple[np.ndarray, np.nda
             np.array([model.frames[i].parentJoint for i in frames]))
 
 
+def _z_range(robot, limbs: Limbs, q: np.ndarray) -> tuple[float, float]:
+    """(lowest, highest) z (m) of the robot at ``q``: every geometry vertex, else every frame origin.
+
+    Exact (all vertices, only their z: ``z = v . R[2] + t_z``), unlike the subsampled
+    :func:`_body_points` used for the clearance.
+    """
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    if not _has_limb_geometry(robot, limbs):
+        z = np.array([data.oMf[i].translation[2] for i in range(1, model.nframes)])
+        return float(z.min()), float(z.max())
+    lo, hi = np.inf, -np.inf
+    for jid, verts in robot._geometry_meshes:
+        M = data.oMi[jid]
+        z = verts @ M.rotation[2] + M.translation[2]
+        lo, hi = min(lo, float(z.min())), max(hi, float(z.max()))
+    return lo, hi
+
+
 def _clearance(robot, limbs: Limbs, arm: Chain, pts: np.ndarray, owner: np.ndarray) -> float:
     """Smallest distance (m) from the arm's forearm + hand points to points off that arm."""
     from scipy.spatial import cKDTree
@@ -462,7 +487,8 @@ def _elevation_deg(v: np.ndarray) -> float:
     return float(np.degrees(np.arcsin(np.clip(v[2] / (np.linalg.norm(v) + 1e-15), -1.0, 1.0))))
 
 
-def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None) -> dict:
+def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None,
+                 settings: TPoseSettings = TPoseSettings()) -> dict:
     """Measurements of a T-pose ``q`` (default ``robot.tpose``), all in degrees and metres.
 
     Returns a dict with ``height_m`` (z extent of the geometry, or of the frame origins times
@@ -476,7 +502,6 @@ def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None)
     * legs: ``thigh_deg`` / ``shin_deg`` (last hip joint->knee, knee->ankle angle to -z), ``foot_tilt_deg``
       (foot z axis vs its neutral one), ``foot_lowest_z``.
     """
-    settings = TPoseSettings()
     q = robot.tpose if q is None else np.asarray(q, dtype=float)
     limbs = find_limbs(robot) if limbs is None else limbs
     model = robot.model
@@ -495,9 +520,9 @@ def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None)
 
     pts, owner = _body_points(robot, limbs, q)
     mesh = _has_limb_geometry(robot, limbs)
-    extent = float(pts[:, 2].max() - pts[:, 2].min())
-    height = extent if mesh else extent * (1.0 + settings.skeleton_margin)
-    out = {"geometry": "mesh" if mesh else "skeleton", "height_m": height, "lowest_z": float(pts[:, 2].min())}
+    z_lo, z_hi = _z_range(robot, limbs, q)
+    height = (z_hi - z_lo) * (1.0 if mesh else 1.0 + settings.skeleton_margin)
+    out = {"geometry": "mesh" if mesh else "skeleton", "height_m": height, "lowest_z": z_lo}
     for arm in limbs.arms:
         d = arm.side * _LEFT
         S, W = p(arm.root), p(arm.end)
@@ -596,15 +621,15 @@ def solve_tpose(robot, settings: TPoseSettings = TPoseSettings()) -> TPoseResult
         q, steps = _solve_dls(robot, targets, settings)
     r, _ = _residual(robot, targets, settings, q, robot.model.createData(), with_jacobian=False)
     q = _on_floor(robot, limbs, q)
-    report = tpose_report(robot, q, limbs)
+    report = tpose_report(robot, q, limbs, settings)
     report.update(solver=kind, steps=steps, seconds=time.perf_counter() - t0, residual=float(np.linalg.norm(r)))
     return TPoseResult(q=q, report=report)
 
 
 def _on_floor(robot, limbs: Limbs, q: np.ndarray) -> np.ndarray:
-    """Copy of ``q`` moved vertically so the lowest body point (see :func:`_body_points`) is at z = 0."""
+    """Copy of ``q`` moved vertically so the lowest body point (see :func:`_z_range`) is at z = 0."""
     out = np.array(q, dtype=float, copy=True)
-    out[2] -= float(_body_points(robot, limbs, out)[0][:, 2].min())
+    out[2] -= _z_range(robot, limbs, out)[0]
     return out
 
 
