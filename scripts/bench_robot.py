@@ -34,8 +34,8 @@ def bench_surface(robot_ids=("g1", "talos", "gr1t2"), n_points: int = 4096) -> d
         t = time.perf_counter()
         robot_surface(robot, n_points=n_points)
         cached = time.perf_counter() - t
-        out[rid] = dict(seconds=dt, cached_seconds=cached, exterior_over_raw_area=s.exterior_area / s.raw_area,
-                        exterior_faces=len(s.mesh_faces))
+        out[rid] = {"seconds": dt, "cached_seconds": cached, "exterior_over_raw_area": s.exterior_area / s.raw_area,
+                        "exterior_faces": len(s.mesh_faces)}
         print(f"surface {rid}: {dt:.2f} s (cached {cached * 1e6:.0f} us), exterior/raw area "
               f"{s.exterior_area / s.raw_area:.3f}, {len(s.mesh_faces)} exterior faces")
     return out
@@ -57,7 +57,7 @@ def bench_coverage(robot_id: str = "g1", n_points: int = 4096, oversamples=(8, 3
         dt = time.perf_counter() - t
         dense = sample_surface(s.mesh_vertices, s.mesh_faces, 200_000, np.random.default_rng(123)).points
         d, _ = cKDTree(s.points).query(dense)
-        out[m] = dict(max=float(d.max()), p99=float(np.percentile(d, 99)), mean=float(d.mean()), seconds=dt)
+        out[m] = {"max": float(d.max()), "p99": float(np.percentile(d, 99)), "mean": float(d.mean()), "seconds": dt}
         print(f"coverage {robot_id} oversample {m}: max {d.max() * 1e3:.1f} mm, p99 {np.percentile(d, 99) * 1e3:.1f} mm, "
               f"mean {d.mean() * 1e3:.2f} mm ({dt:.2f} s)")
     return out
@@ -72,7 +72,7 @@ def _raw_geometry_model(cs):
 
     parts = link_geometry(cs.robot).parts(("collision", "visual"))
     meshes = {}
-    for jid, ps in parts.items():
+    for ps in parts.values():
         for p in ps:
             gm = cs.robot.collision_model if p.source == "collision" else cs.robot.visual_model
             if p.source != "skeleton":
@@ -171,13 +171,13 @@ def bench_collision(robot_id: str = "g1", n_configs: int = 30, seed: int = 0) ->
                 pair_raw.append(r)
     floor_err, pair_err, pair_raw = np.array(floor_err), np.array(pair_err), np.array(pair_raw)
     near = pair_raw < 0.02
-    res = dict(build_seconds=build, per_frame_ms=per_frame * 1e3, cpp_per_frame_ms=cpp * 1e3,
-               mean_active_pairs=active / len(walk), raw_self_ms=raw_self * 1e3,
-               floor_err_max_mm=float(floor_err.max() * 1e3),
-               pair_err_max_mm=float(pair_err.max() * 1e3), pair_err_p95_mm=float(np.percentile(pair_err, 95) * 1e3),
-               pair_err_min_mm=float(pair_err.min() * 1e3), n_pairs_compared=len(pair_err),
-               pair_err_near_max_mm=float(pair_err[near].max() * 1e3) if near.any() else float("nan"),
-               pair_err_near_median_mm=float(np.median(pair_err[near]) * 1e3) if near.any() else float("nan"))
+    res = {"build_seconds": build, "per_frame_ms": per_frame * 1e3, "cpp_per_frame_ms": cpp * 1e3,
+               "mean_active_pairs": active / len(walk), "raw_self_ms": raw_self * 1e3,
+               "floor_err_max_mm": float(floor_err.max() * 1e3),
+               "pair_err_max_mm": float(pair_err.max() * 1e3), "pair_err_p95_mm": float(np.percentile(pair_err, 95) * 1e3),
+               "pair_err_min_mm": float(pair_err.min() * 1e3), "n_pairs_compared": len(pair_err),
+               "pair_err_near_max_mm": float(pair_err[near].max() * 1e3) if near.any() else float("nan"),
+               "pair_err_near_median_mm": float(np.median(pair_err[near]) * 1e3) if near.any() else float("nan")}
     print(f"collision {robot_id}: build {build:.2f} s, {cs.n_objects} objects, {len(cs.pairs)} self pairs; "
           f"floor+self per frame {per_frame * 1e3:.3f} ms (C++ placements+distances {cpp * 1e3:.3f} ms, "
           f"{active / len(walk):.0f} active self pairs); floor + the same self pairs on raw meshes "

@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from umr_pin.robot.exterior import MIN_VIEWS, exterior_faces, ray_intersector, view_directions
+from umr_pin.robot.exterior import (
+    MIN_VIEWS,
+    exterior_faces,
+    ray_intersector,
+    view_directions,
+)
 
 
 def test_view_directions_are_the_26_grid_directions_axis_first():

@@ -13,7 +13,12 @@ from umr_pin.correspondence.sampling import sample_surface
 from umr_pin.robot import RobotModel
 from umr_pin.robot.exterior import ray_intersector
 from umr_pin.robot.meshes import geometry_mesh
-from umr_pin.robot.surface import SOURCES, corner_smoothed_normals, link_geometry, robot_surface
+from umr_pin.robot.surface import (
+    SOURCES,
+    corner_smoothed_normals,
+    link_geometry,
+    robot_surface,
+)
 
 N = 1024  # enough points for every property; the default 4096 is benchmarked in scripts/bench_robot.py
 
@@ -115,15 +120,16 @@ def test_point_and_normal_jacobians_match_finite_differences(g1, g1_surface, rng
     q = _random_q(g1, rng)
     idx = rng.choice(N, size=25, replace=False)
     p, Jp, n, Jn = s.jacobians(g1, q, g1.model.createData())
-    plus = lambda x, dx: pin.integrate(g1.model, x, dx)  # noqa: E731
+    plus = lambda x, dx: pin.integrate(g1.model, x, dx)
     data = g1.model.createData()
-    fp = lambda x: s.posed(g1, x, data)[0][idx]  # noqa: E731
-    fn = lambda x: s.posed(g1, x, data)[1][idx]  # noqa: E731
+    fp = lambda x: s.posed(g1, x, data)[0][idx]
+    fn = lambda x: s.posed(g1, x, data)[1][idx]
     Jp_fd = fd_jacobian(fp, q, plus=plus, ndx=g1.nv).reshape(len(idx), 3, g1.nv)
     Jn_fd = fd_jacobian(fn, q, plus=plus, ndx=g1.nv).reshape(len(idx), 3, g1.nv)
     np.testing.assert_allclose(Jp[idx], Jp_fd, atol=1e-6)
     np.testing.assert_allclose(Jn[idx], Jn_fd, atol=1e-6)
     np.testing.assert_allclose(p[idx], fp(q), atol=1e-12)
+    np.testing.assert_allclose(n[idx], fn(q), atol=1e-12)
 
 
 def _outward_fractions(surface, V, F):
@@ -186,7 +192,7 @@ def test_skeleton_fallback_for_simple_humanoid():
     for jid, parts in geo.skeleton.items():
         M = data.oMi[jid]
         for part in parts:
-            a, b, r = part.segment
+            a, b, _r = part.segment
             a, b = M.act(a), M.act(b)
             ab = b - a
             t = np.clip(((s.points - a) @ ab) / max(ab @ ab, 1e-18), 0.0, 1.0)

@@ -332,4 +332,4 @@ class CollisionSet:
         return f"CollisionSet({self.robot.id!r}, objects={self.n_objects}, pairs={len(self.pairs)})"
 
 
-__all__ = ["CollisionSet", "CollisionObject", "FloorDistances", "SelfDistances"]
+__all__ = ["CollisionObject", "CollisionSet", "FloorDistances", "SelfDistances"]

@@ -53,7 +53,11 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
-from umr_pin.correspondence.sampling import MIN_FACE_AREA, farthest_point_sampling, sample_surface
+from umr_pin.correspondence.sampling import (
+    MIN_FACE_AREA,
+    farthest_point_sampling,
+    sample_surface,
+)
 from umr_pin.errors import InputError
 from umr_pin.robot.exterior import exterior_faces
 from umr_pin.robot.meshes import geometry_mesh
@@ -388,7 +392,7 @@ def corner_smoothed_normals(vertices: np.ndarray, faces: np.ndarray, face_ids: n
     return np.where(norm > 1e-9, n / np.maximum(norm, 1e-300), flat_n)
 
 
-_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # robot -> {key: RobotSurface}
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # robot -> {key: RobotSurface}
 
 
 def robot_surface(robot, n_points: int = N_POINTS, seed: int = 0, q: np.ndarray | None = None,
@@ -476,15 +480,23 @@ def _build_surface(robot, n_points: int, seed: int, q: np.ndarray, oversample: i
     log.info("%s surface: %d points, %d of %d faces exterior (area %.3f of %.3f m^2); mesh %.2fs, rays %.2fs, "
              "sampling %.2fs", robot.id, n_points, len(ef), int(keep.sum()), ext_area, raw_area, t1 - t0, t2 - t1,
              t3 - t2)
-    arrays = dict(q=q, joint_ids=jid, link_names=link_names, local_points=local_pts, local_normals=local_nrm,
-                  points=pick.points, normals=normals, face_ids=pick.face_ids, barycentric=pick.barycentric,
-                  mesh_vertices=world, mesh_local_vertices=local, mesh_faces=ef, mesh_joint_ids=fjoint,
-                  mesh_sources=fsrc, mesh_geometry=fgeom)
+    arrays = {"q": q, "joint_ids": jid, "link_names": link_names, "local_points": local_pts, "local_normals": local_nrm,
+                  "points": pick.points, "normals": normals, "face_ids": pick.face_ids, "barycentric": pick.barycentric,
+                  "mesh_vertices": world, "mesh_local_vertices": local, "mesh_faces": ef, "mesh_joint_ids": fjoint,
+                  "mesh_sources": fsrc, "mesh_geometry": fgeom}
     for a in arrays.values():
         a.setflags(write=False)
     return RobotSurface(robot_id=robot.id, seed=seed, link_sources=link_sources, raw_area=raw_area,
                         exterior_area=ext_area, **arrays)
 
 
-__all__ = ["RobotSurface", "robot_surface", "LinkGeometry", "LinkPart", "link_geometry", "corner_smoothed_normals",
-           "N_POINTS", "SOURCES"]
+__all__ = [
+    "N_POINTS",
+    "SOURCES",
+    "LinkGeometry",
+    "LinkPart",
+    "RobotSurface",
+    "corner_smoothed_normals",
+    "link_geometry",
+    "robot_surface",
+]
