@@ -128,3 +128,22 @@ def test_sequence_with_collision_rows_keeps_the_warm_start(g1_urdf):
     assert solver.qp.stats["warm_failures"] == 0
     assert not flags & 1
     assert np.mean(errors[1:]) < 0.02  # metres: one GN step per frame follows the motion
+
+
+def test_kinematics_reuse_is_exact(g1, scene, rng):
+    points, lim, q_true = scene
+    solver = FrameSolver(g1, lim)
+    k1 = solver.kinematics(q_true, points)
+    assert solver.kinematics(q_true.copy(), points) is k1  # same q: reused
+    q2 = pin.integrate(g1, q_true, rng.normal(scale=1e-3, size=g1.nv))
+    k2 = solver.kinematics(q2, points)
+    assert k2 is not k1
+    fresh = points.evaluate(g1, g1.createData(), q2)
+    np.testing.assert_allclose(k2.Jp, fresh.Jp, atol=1e-14)
+    # the data left behind is at the requested q even on a cache hit
+    pin.forwardKinematics(g1, solver.data, q_true)  # something else moved the workspace
+    assert solver.kinematics(q2, points) is k2
+    expected = g1.createData()
+    pin.computeJointJacobians(g1, expected, q2)
+    np.testing.assert_allclose(solver.data.oMi[5].translation, expected.oMi[5].translation, atol=1e-14)
+    np.testing.assert_allclose(solver.data.J, expected.J, atol=1e-14)

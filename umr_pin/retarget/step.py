@@ -101,11 +101,27 @@ class FrameSolver:
         self.limits = limits or JointLimits.from_model(model)
         self.settings = settings
         self.qp = StepQP(model.nv, trust_dofs, settings.qp)
+        # kinematics of the last linearisation: the next frame starts where this one ended (warm
+        # start q_init = previous result), so its first pass over the points is reused
+        self._kin_cache: tuple[np.ndarray, BoundPoints, PointKinematics] | None = None
+
+    def kinematics(self, q: np.ndarray, points: BoundPoints) -> PointKinematics:
+        """``points.evaluate(model, data, q)``, reused when the last call had the same q and points.
+
+        Always leaves ``data`` at ``q`` (joint placements and Jacobians).
+        """
+        c = self._kin_cache
+        if c is not None and c[1] is points and np.array_equal(c[0], q):
+            pin.computeJointJacobians(self.model, self.data, q)  # keep data consistent for the blocks
+            return c[2]
+        kin = points.evaluate(self.model, self.data, q)
+        self._kin_cache = (np.array(q, dtype=float, copy=True), points, kin)
+        return kin
 
     def linearise(self, q: np.ndarray, residuals: Sequence[ResidualBlock],
                   points: BoundPoints | None = None) -> tuple[np.ndarray, np.ndarray, PointKinematics | None]:
         """(r, J, kin) at ``q``; ``kin`` is the shared kinematics of ``points`` (or ``None``)."""
-        kin = points.evaluate(self.model, self.data, q) if points is not None else None
+        kin = self.kinematics(q, points) if points is not None else None
         r, J = stack_residuals(residuals, self.model, self.data, q, kin)
         return r, J, kin
 
