@@ -197,15 +197,16 @@ def _frame(model: pin.Model, name: str) -> int:
 def start_configuration(robot) -> np.ndarray:
     """(nq,) neutral configuration with the registry ``[tpose]`` joints set exactly as given.
 
-    A registry value outside the joint limits is kept (and logged): it is the way to T-pose a
-    description whose limits are wrong (simple_humanoid's right shoulder), since ``[joint_limits]``
-    can only narrow the model's limits.
+    A registry value outside the joint limits is kept (and logged at INFO): it is the way to
+    T-pose a description whose limits are wrong (simple_humanoid's right shoulder), since
+    ``[joint_limits]`` can only narrow the model's limits.  A wrong value (degrees for radians)
+    is caught by the T-pose checks of :func:`tpose_configuration`, not here.
     """
     q = robot.configuration(robot.spec.tpose)
     for name, value in robot.spec.tpose.items():
         i = robot.joint_index(name)
         if not robot.lower[i] <= value <= robot.upper[i]:
-            log.warning("%s: [tpose] %s = %g is outside the joint limits [%g, %g]; used as given",
+            log.info("%s: [tpose] %s = %g is outside the joint limits [%g, %g]; used as given",
                         robot.spec.config_path or robot.id, name, value, robot.lower[i], robot.upper[i])
     return q
 
