@@ -92,10 +92,29 @@ def bench_workers(n_clips: int = 8, seconds: float = 1.5, workers: tuple[int, ..
             "speedup": {str(w): round(base / t, 3) for w, t in times.items()}}
 
 
+def bench_summary(n_clips: int = 10_000) -> dict:
+    """Seconds of one atomic ``batch_summary.json`` rewrite for a batch of ``n_clips`` clips."""
+    from umr_pin.batch.jobs import ClipOutcome
+    from umr_pin.batch.summary import BatchSummary
+
+    with tempfile.TemporaryDirectory() as tmp:
+        outcomes = [ClipOutcome(f"set/clip_{i:05d}.bvh", f"/data/set/clip_{i:05d}.bvh", f"/out/set__clip_{i:05d}_g1.npz",
+                                "ok", seconds=12.5, frames=480) for i in range(n_clips)]
+        summary = BatchSummary(Path(tmp) / "batch_summary.json", {"robot": "g1"}, outcomes)
+        summary.write()
+        t0 = time.perf_counter()
+        for _ in range(5):
+            summary.write()
+        per = (time.perf_counter() - t0) / 5
+        size = summary.path.stat().st_size
+    return {"clips": n_clips, "summary_bytes": size, "write_s": round(per, 4)}
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clips", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=1.5)
     ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args()
-    print(json.dumps(bench_workers(a.clips, a.seconds, repeat=a.repeat), indent=2))
+    print(json.dumps({"workers": bench_workers(a.clips, a.seconds, repeat=a.repeat), "summary": bench_summary()},
+                     indent=2))

@@ -111,9 +111,14 @@ class LocalExecutor:
         in_flight: dict[Future, ClipJob] = {}
         try:
             while source or in_flight:
-                while source and len(in_flight) < width:
+                broken = False
+                while source and len(in_flight) < width and not broken:
                     job = source.popleft()
-                    in_flight[pool.submit(run_clip, job, context)] = job
+                    try:
+                        in_flight[pool.submit(run_clip, job, context)] = job
+                    except BrokenProcessPool:  # broke before this job was handed over: it never ran
+                        source.appendleft(job)
+                        broken = True
                     if alone:
                         break
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
@@ -122,11 +127,12 @@ class LocalExecutor:
                     job = in_flight.pop(fut)
                     if not self._collect(fut, job, on_outcome):
                         crashed.append(job)
-                if crashed:  # the pool is broken: every other in-flight clip ends now too
+                if crashed or broken:  # the pool is broken: every other in-flight clip ends now too
                     wait(in_flight)
                     crashed += [job for fut, job in in_flight.items() if not self._collect(fut, job, on_outcome)]
-                    log.warning("a worker process died; re-running %s one at a time",
-                                ", ".join(j.name for j in crashed))
+                    if crashed:
+                        log.warning("a worker process died; re-running %s one at a time",
+                                    ", ".join(j.name for j in crashed))
                     return crashed
                 if alone and not in_flight:
                     return []

@@ -59,10 +59,14 @@ class BatchSummary:
         self.path = Path(path)
         self.header = dict(header)
         self.started = _now()
-        self._outcomes: dict[str, ClipOutcome] = {o.name: o for o in outcomes}
+        self._outcomes: dict[str, ClipOutcome] = {}
+        self._lines: dict[str, str] = {}  # each clip's JSON, so a rewrite only re-encodes the clip that changed
+        for o in outcomes:
+            self.record(o)
 
     def record(self, outcome: ClipOutcome) -> None:
         self._outcomes[outcome.name] = outcome
+        self._lines[outcome.name] = json.dumps(outcome.as_dict())
 
     @property
     def outcomes(self) -> list[ClipOutcome]:
@@ -73,14 +77,22 @@ class BatchSummary:
         c = Counter(o.status for o in self._outcomes.values())
         return {s: int(c.get(s, 0)) for s in STATUSES}
 
-    def to_dict(self, finished: bool = False) -> dict[str, Any]:
-        return {"format": SUMMARY_FORMAT, "format_version": SUMMARY_FORMAT_VERSION, **self.header,
-                "started": self.started, "updated": _now(), "finished": bool(finished),
-                "counts": self.counts(), "clips": [o.as_dict() for o in self.outcomes]}
+    def to_dict(self, finished: bool = False, clips: bool = True) -> dict[str, Any]:
+        out = {"format": SUMMARY_FORMAT, "format_version": SUMMARY_FORMAT_VERSION, **self.header,
+               "started": self.started, "updated": _now(), "finished": bool(finished), "counts": self.counts()}
+        if clips:
+            out["clips"] = [o.as_dict() for o in self.outcomes]
+        return out
+
+    def to_json(self, finished: bool = False) -> str:
+        """The file's text: the top-level fields indented, then one line per clip (sorted by name)."""
+        head = json.dumps(self.to_dict(finished, clips=False), indent=1)[:-2]  # drop the closing "\n}"
+        clips = ",\n  ".join(self._lines[k] for k in sorted(self._lines))
+        return f'{head},\n "clips": [\n  {clips}\n ]\n}}\n' if clips else f'{head},\n "clips": []\n}}\n'
 
     def write(self, finished: bool = False) -> Path:
         """Rewrite the summary file atomically; returns its path."""
-        write_text(self.path, json.dumps(self.to_dict(finished), indent=1) + "\n")
+        write_text(self.path, self.to_json(finished))
         return self.path
 
 

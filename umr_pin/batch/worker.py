@@ -6,7 +6,8 @@ move it onto the output path atomically (:func:`umr_pin.batch.skip.stamp_and_pub
 path therefore holds either nothing, an older result, or the whole new stamped result.
 
 Per worker process: :func:`init_worker` (the ``ProcessPoolExecutor`` initializer) loads the shared
-correspondence once and asks Linux to kill the worker when the batch process dies (so a SIGKILLed batch leaves no worker writing behind it).
+correspondence once and asks Linux to kill the worker when the batch process dies (so a SIGKILLed
+batch leaves no worker writing behind it).
 """
 
 from __future__ import annotations
@@ -95,9 +96,7 @@ def _die_with_parent(parent_pid: int | None) -> None:
 def init_worker(context: BatchContext, parent_pid: int | None = None) -> None:
     """ProcessPoolExecutor initializer: parent-death signal, then one correspondence load per worker."""
     _die_with_parent(parent_pid)
-    key = str(context.correspondence_path)
-    if key not in _loaded:
-        _loaded[key] = load_correspondence(context.correspondence_path)
+    _shared_correspondence(context)
 
 
 def _shared_correspondence(context: BatchContext) -> Mapping[str, np.ndarray] | None:
@@ -125,6 +124,7 @@ def run_clip(job: ClipJob, context: BatchContext, correspondence: Any = None) ->
         if correspondence is None:
             correspondence = _shared_correspondence(context)
         Path(job.output_path).parent.mkdir(parents=True, exist_ok=True)
+        staging.unlink(missing_ok=True)  # only what this call writes may be published
         info = fn(Path(job.input_path), job.robot, staging, dict(job.settings), job.frames, correspondence)
         if not staging.is_file():
             raise RuntimeError(f"the per-clip function {context.pipeline} returned without writing {staging}")
