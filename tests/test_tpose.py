@@ -42,9 +42,9 @@ def _angle(a, b):
     return np.degrees(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
 
 
-def _lowest_points(robot, q):
+def _lowest_points(robot, q, geometry: str):
     """(P, 3) geometry vertices, or frame origins when the limbs carry no geometry (simple_humanoid)."""
-    if tpose_report(robot, q)["geometry"] == "mesh":
+    if geometry == "mesh":
         return robot.geometry_vertices(q)
     data = robot.forward(q)
     return np.array([data.oMf[i].translation for i in range(1, robot.model.nframes)])
@@ -81,7 +81,7 @@ def test_tpose_geometry(robots, rid):
             assert _angle(seg, arm.side * np.array([0.0, 1.0, 0.0])) <= 30.0  # sideways (Romeo: 25, yaw limits)
         assert abs(H[2] - S[2]) <= 0.05 * height, arm.name
         assert report[arm.name]["clearance_m"] > 0.02  # hands far from the body
-    floor_pts = _lowest_points(robot, q)
+    floor_pts = _lowest_points(robot, q, report["geometry"])
     assert abs(floor_pts[:, 2].min()) < 1e-6  # standing on z = 0
     for leg in limbs.legs:
         Hh, K, A = p(thigh_top(robot, leg)), p(leg.middle), p(leg.end)
