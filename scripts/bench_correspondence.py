@@ -2,7 +2,20 @@
 
 Run: ``python scripts/bench_correspondence.py [--steps 500] [--threads 1] [--quick]``. Prints one line
 per measurement (wall and CPU seconds). The clouds are synthetic stick figures (capsules and boxes in
-a T-pose), so nothing outside the package is read.
+a T-pose), so nothing outside the package is read; ``--only real`` uses the Anny body and the G1 surface.
+
+Measured on 2026-12-12 (2 shared cores, load average 5-7, so wall time is about 3x CPU time):
+
+* sampling: 32,768 area-weighted candidates 10 ms; FPS to 4096 0.17-0.19 s CPU.
+* geodesic k = 32, N = 4096: 14.4k-vertex capsule 1.16 s CPU (full Dijkstra rows 16.0 s, same answer);
+  Anny body (13.7k vertices) 0.61-0.70 s CPU.
+* training step, N = 4096, one thread: 112-114 ms CPU (dense max-pool backward 226 ms); 2 threads under
+  this load are slower (1041 ms wall).
+* Anny -> G1 (normalised Chamfer, left hand / forearm / foot slots on the matching links): untrained
+  template 0.0353, 1.00 / 1.00 / 0.01, coverage 47 %; 500 steps at 1e-3 0.00681, 1.00 / 0.91 / 0.42 (55 s
+  CPU); 150 at 2e-3 0.00665, 1.00 / 0.90 / 0.56 (17 s); 100 at 3e-3 0.00655, 1.00 / 0.83 / 0.60 (11 s);
+  60 at 5e-3 0.00969, feet 0.11. Coverage 100 % for all trained runs.
+* build_correspondence Anny -> G1 with TrainSettings.fast(): 20.7 s CPU (49 s wall); cache hit 0.1 s.
 """
 
 from __future__ import annotations
