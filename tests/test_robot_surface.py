@@ -4,10 +4,12 @@ hidden inner shells are filtered, skeleton fallback for geometry-less robots."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pinocchio as pin
 import pytest
+import trimesh
 
 from umr_pin.correspondence.sampling import sample_surface
 from umr_pin.robot import RobotModel
@@ -36,6 +38,11 @@ def g1_surface(g1):
 @pytest.fixture(scope="module")
 def talos() -> RobotModel:
     return RobotModel.load("talos")
+
+
+@functools.lru_cache(maxsize=64)
+def _mesh_file(path: str) -> trimesh.Trimesh:
+    return trimesh.load(path, force="mesh", process=False)
 
 
 def _random_q(robot, rng) -> np.ndarray:
@@ -96,7 +103,7 @@ def test_points_follow_yourdfpy_forward_kinematics(g1, g1_surface, rng):
     p_pin, _ = s.posed(g1, q)
     data = g1.forward(q)
     root = pin.XYZQUATToSE3(q[:7]).homogeneous
-    picked = rng.choice(N, size=40, replace=False)
+    picked = rng.choice(N, size=24, replace=False)
     checked = 0
     for i in picked:
         geom = g1.visual_model.geometryObjects[int(s.mesh_geometry[s.face_ids[i]])]
@@ -110,9 +117,13 @@ def test_points_follow_yourdfpy_forward_kinematics(g1, g1_surface, rng):
         T = root @ urdf.get_transform(link, urdf.base_link) @ origin
         p_yourdf = T[:3, :3] @ p_mesh + T[:3, 3]
         np.testing.assert_allclose(p_pin[i], p_yourdf, atol=1e-6)
+        # ... and that mesh-frame point is on the mesh file as stored
+        mesh_file = _mesh_file(geom.meshPath)
+        _, dist, _ = trimesh.proximity.closest_point(mesh_file, p_mesh[None])
+        assert dist[0] < 1e-6
         np.testing.assert_allclose(p_pin[i], data.oMi[int(s.joint_ids[i])].act(s.local_points[i]), atol=1e-12)
         checked += 1
-    assert checked == 40
+    assert checked == 24
 
 
 def test_point_and_normal_jacobians_match_finite_differences(g1, g1_surface, rng, fd_jacobian):
@@ -205,8 +216,6 @@ def test_skeleton_fallback_for_simple_humanoid():
 
 
 def test_corner_normals_smooth_a_sphere_and_keep_cube_faces_flat():
-    import trimesh
-
     sphere = trimesh.creation.icosphere(subdivisions=3)
     rng = np.random.default_rng(0)
     samp = sample_surface(sphere.vertices, sphere.faces, 200, rng)
