@@ -68,6 +68,8 @@ def point_rows(points: BoundPoints, index: np.ndarray, model: pin.Model, data: p
     """Kinematics of ``points[index]``: sliced from ``kin`` when it was computed (at q) for this very
     point set, else evaluated here."""
     if kin is not None and kin.points is points:
+        if len(index) == len(points) and np.array_equal(index, np.arange(len(points))):
+            return kin  # every point in order: no (N, 3, nv) copies
         return PointKinematics(kin.positions[index], kin.normals[index], kin.Jp[index], kin.Jn[index])
     return points.evaluate(model, data, q, idx=index)
 
