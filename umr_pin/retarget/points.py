@@ -223,8 +223,10 @@ class BoundPoints:
         p = (Rn @ c[:, :, None])[:, :, 0] + o[inv]
         n = (Rn @ m[:, :, None])[:, :, 0]
         Ja = J_ang[inv]
-        Jp = J_lin[inv] - cross_columns(p - o[inv], Ja)
-        Jn = -cross_columns(n, Ja)
+        Jp = J_lin[inv]
+        Jp -= cross_columns(p - o[inv], Ja)  # in place: each (N, 3, nv) temporary costs page faults
+        Jn = cross_columns(n, Ja)
+        np.negative(Jn, out=Jn)
         return PointKinematics(p, n, Jp, Jn, self if idx is None else None)
 
     # --- Pinocchio frames -----------------------------------------------------------------
