@@ -410,8 +410,8 @@ def robot_surface(robot, n_points: int = N_POINTS, seed: int = 0, q: np.ndarray 
         a read-only :class:`RobotSurface` (shared between callers with the same arguments).
 
     Raises:
-        InputError: the robot has no exterior surface with at least ``n_points x oversample`` candidates
-        worth of area (no geometry at all), or ``q`` has the wrong size.
+        InputError: ``q`` has the wrong size, or no face of the robot's geometry is visible from
+        outside (no usable geometry and no skeleton).
     """
     q = np.array(robot.tpose if q is None else q, dtype=float)
     if q.shape != (robot.nq,):
@@ -480,10 +480,10 @@ def _build_surface(robot, n_points: int, seed: int, q: np.ndarray, oversample: i
     log.info("%s surface: %d points, %d of %d faces exterior (area %.3f of %.3f m^2); mesh %.2fs, rays %.2fs, "
              "sampling %.2fs", robot.id, n_points, len(ef), int(keep.sum()), ext_area, raw_area, t1 - t0, t2 - t1,
              t3 - t2)
-    arrays = {"q": q, "joint_ids": jid, "link_names": link_names, "local_points": local_pts, "local_normals": local_nrm,
-                  "points": pick.points, "normals": normals, "face_ids": pick.face_ids, "barycentric": pick.barycentric,
-                  "mesh_vertices": world, "mesh_local_vertices": local, "mesh_faces": ef, "mesh_joint_ids": fjoint,
-                  "mesh_sources": fsrc, "mesh_geometry": fgeom}
+    arrays = {"q": q, "joint_ids": jid, "link_names": link_names, "local_points": local_pts,
+              "local_normals": local_nrm, "points": pick.points, "normals": normals, "face_ids": pick.face_ids,
+              "barycentric": pick.barycentric, "mesh_vertices": world, "mesh_local_vertices": local,
+              "mesh_faces": ef, "mesh_joint_ids": fjoint, "mesh_sources": fsrc, "mesh_geometry": fgeom}
     for a in arrays.values():
         a.setflags(write=False)
     return RobotSurface(robot_id=robot.id, seed=seed, link_sources=link_sources, raw_area=raw_area,
