@@ -226,6 +226,18 @@ def test_source_contacts_the_robot_keeps_give_recall_and_precision(g1, evaluator
     assert root["final"] == pytest.approx(0.1 * (T - 1) / FPS * root["scale"], rel=1e-9)
 
 
+def test_root_path_turned_by_90_degrees_is_aligned_by_the_yaw():
+    from umr_pin.evaluate.source_contacts import root_path_deviation
+
+    t = np.linspace(0, 1, 11)[:, None]
+    src = np.hstack([t, 0.5 * t**2, np.ones_like(t)])  # a curved path
+    rob = np.hstack([-src[:, 1:2], src[:, 0:1], np.zeros_like(t)]) * 2.0  # turned +90 deg, twice as large
+    out = root_path_deviation(rob, src, scale=2.0)
+    assert out["yaw_offset_deg"] == pytest.approx(-90.0)
+    assert out["max"] == pytest.approx(0.0, abs=1e-12)
+    assert out["max_unaligned"] > 1.0
+
+
 def test_fidelity_is_zero_on_the_bound_points_and_the_offset_over_height(g1):
     ev = RobotEvaluator(g1, EvalSettings(self_collision=False))
     T = 4

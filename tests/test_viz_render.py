@@ -9,7 +9,8 @@ from PIL import Image
 from umr_pin.robot.model import RobotModel
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.viz.plots import plot_report_series
-from umr_pin.viz.render import Camera, contact_sheet, decimate_faces, render_gif, render_robot, robot_render_mesh
+from umr_pin.viz.render import (Camera, cluster_mesh, contact_sheet, heading_deg, render_gif, render_robot,
+                                robot_render_mesh)
 
 
 @pytest.fixture(scope="module")
@@ -87,11 +88,24 @@ def test_gif_has_one_frame_per_stride_and_its_size(g1, tmp_path):
     assert np.abs(frames[0] - frames[2]).mean() > 0.5  # the arm moved
 
 
-def test_decimated_faces_are_a_subset():
-    faces = np.arange(3000).reshape(1000, 3)
-    sub = decimate_faces(faces, 100)
-    assert len(sub) == 100 and set(map(tuple, sub)) <= set(map(tuple, faces))
-    assert decimate_faces(faces, 5000) is faces
+def test_vertex_clustering_keeps_a_coarse_mesh_and_merges_a_fine_one():
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)  # edges ~ 5 cm
+    fine = cluster_mesh(sphere.vertices, sphere.faces, cell=0.001)
+    assert len(fine.faces) == len(sphere.faces) and len(fine.counts) == len(sphere.vertices)
+    coarse = cluster_mesh(sphere.vertices, sphere.faces, cell=0.2)
+    assert 0 < len(coarse.faces) < 0.2 * len(sphere.faces)
+    moved = sphere.vertices + [1.0, 2.0, 3.0]
+    np.testing.assert_allclose(coarse.vertices(moved), coarse.vertices(sphere.vertices) + [1.0, 2.0, 3.0])
+    assert np.linalg.norm(coarse.vertices(sphere.vertices), axis=1).max() <= 0.5 + 1e-9  # means stay inside
+
+
+def test_heading_of_a_robot_turned_by_90_degrees(g1):
+    q = g1.neutral()
+    assert heading_deg(g1, q) == pytest.approx(0.0, abs=1e-9)
+    q[3:7] = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    assert heading_deg(g1, q) == pytest.approx(90.0)
 
 
 def test_metric_series_plot(tmp_path):

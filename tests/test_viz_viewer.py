@@ -62,6 +62,7 @@ def test_page_holds_every_moving_link_and_the_frame_count(g1, tmp_path):
     assert json.loads(info["links"]) == moving  # 29 joint links and the pelvis
     assert int(info["frames"]) == len(qs)
     assert int(info["ghosts"]) == 3  # frames 0, 4, 8
+    assert int(info["visibleghosts"]) == 1  # one ghost at a time
     assert float(info["duration"]) == pytest.approx((len(qs) - 1) / 30.0, rel=1e-3)
 
 

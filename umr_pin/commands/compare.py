@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mjcf", default=None, metavar="FILE",
                    help="MJCF giving the joint order of a file that stores no joint names")
     p.add_argument("--source", default=None, metavar="INPUT",
-                   help="the source motion (mesh-sequence .npz or OBJ/PLY folder) for contact and root metrics")
+                   help="the source motion (.bvh, mesh-sequence .npz or OBJ/PLY folder) for contact and root metrics")
     p.add_argument("--json", default=None, metavar="OUT", help="write the comparison as JSON (atomically)")
     p.add_argument("--plots", default=None, metavar="DIR",
                    help="write PNG plots: joints.png (joints that differ most), metrics.png (bars per metric)")
@@ -60,14 +60,20 @@ def _robot_id(args, paths: list[Path]) -> str:
 
 
 def load_source(path: str | Path):
-    """A :class:`SurfaceMotion` from a mesh-sequence ``.npz`` or OBJ/PLY folder."""
+    """A :class:`SurfaceMotion` from a BVH file (the Anny body driven by it), a mesh-sequence ``.npz``
+    or a folder of OBJ/PLY frames."""
     from umr_pin.errors import InputError
-    from umr_pin.sources.mesh_sequence import mesh_sequence_surface_motion
 
     path = Path(path)
+    if path.suffix.lower() == ".bvh":
+        from umr_pin.sources.bvh_drive import bvh_surface_motion
+
+        return bvh_surface_motion(path)
     if path.is_dir() or path.suffix.lower() == ".npz":
+        from umr_pin.sources.mesh_sequence import mesh_sequence_surface_motion
+
         return mesh_sequence_surface_motion(path)
-    raise InputError(f"{path}: --source must be a mesh-sequence .npz or a folder of OBJ/PLY frames")
+    raise InputError(f"{path}: --source must be a .bvh file, a mesh-sequence .npz or a folder of OBJ/PLY frames")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mjcf", default=None, metavar="FILE",
                    help="MJCF giving the joint order of files that store no joint names")
     p.add_argument("--source", default=None, metavar="INPUT",
-                   help="source motion (mesh-sequence .npz or OBJ/PLY folder) of a single clip")
+                   help="source motion (.bvh, mesh-sequence .npz or OBJ/PLY folder) of a single clip")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="folder for <clip>.eval.json, summary.json and pictures (default: print only)")
     p.add_argument("--plots", action="store_true", help="write <clip>.series.png (metrics over time)")

@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="robot id or URDF/MJCF path (default: the robot stored in a umr-pin result)")
     p.add_argument("--mjcf", default=None, metavar="FILE", help="MJCF giving the joint order of a file without names")
     p.add_argument("--source", default=None, metavar="INPUT",
-                   help="source motion (mesh-sequence .npz or OBJ/PLY folder) shown as a ghost")
+                   help="source motion (.bvh, mesh-sequence .npz or OBJ/PLY folder) shown as a ghost")
     p.add_argument("--out", default=None, metavar="HTML", help="the page to write (default: <RESULT stem>.html here)")
     p.add_argument("--serve", action="store_true", help="serve the page on http://127.0.0.1:PORT until Ctrl-C")
     p.add_argument("--port", type=int, default=7000, metavar="PORT", help="port of --serve (default 7000)")

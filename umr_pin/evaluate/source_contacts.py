@@ -11,9 +11,14 @@ exactly like the robot's (:func:`umr_pin.evaluate.feet.track_foot`: lowest mater
     precision = |C_src and C_rob| / |C_rob|      (robot contacts the source has)
 
 Root path deviation: with the robot root ``r_t`` and the source pelvis ``c_t`` (centroid of the
-``hips`` segment, or of every vertex when unsegmented) scaled by ``s``,
+``hips`` segment, or of every vertex when unsegmented) scaled by ``s``, horizontal displacements
+from the start ``a_t = (r_t - r_0)_xy`` and ``b_t = s (c_t - c_0)_xy``, and the yaw ``theta`` that best
+maps the robot path onto the source path (2-D Procrustes: ``theta = atan2(sum a x b, sum a . b)``;
+tools differ in the heading they give a clip),
 
-    e_t = | (r_t - r_0) - s (c_t - c_0) |_xy     (metres, horizontal, both paths from their start)
+    e_t = | R(theta) a_t - b_t |      (metres)
+
+reported with ``theta`` and the unaligned ``|a_t - b_t|``.
 """
 
 from __future__ import annotations
@@ -84,9 +89,15 @@ def source_pelvis(source, ids: np.ndarray) -> np.ndarray:
 
 
 def root_path_deviation(root_pos: np.ndarray, pelvis: np.ndarray, scale: float) -> dict:
-    """Horizontal deviation (m) of the robot root path from the scaled source pelvis path."""
+    """Horizontal deviation (m) of the robot root path from the scaled source pelvis path (module docstring)."""
     r = np.asarray(root_pos, dtype=float)
     c = np.asarray(pelvis, dtype=float)
-    e = np.linalg.norm(((r - r[0]) - scale * (c - c[0]))[:, :2], axis=1)
-    return {"mean": float(e.mean()), "max": float(e.max()), "final": float(e[-1]), "scale": float(scale),
-            "series": e}
+    a = (r - r[0])[:, :2]
+    b = scale * (c - c[0])[:, :2]
+    theta = float(np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b)))
+    R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    e = np.linalg.norm(a @ R.T - b, axis=1)
+    raw = np.linalg.norm(a - b, axis=1)
+    return {"mean": float(e.mean()), "max": float(e.max()), "final": float(e[-1]),
+            "yaw_offset_deg": float(np.degrees(theta)), "mean_unaligned": float(raw.mean()),
+            "max_unaligned": float(raw.max()), "scale": float(scale), "series": e}

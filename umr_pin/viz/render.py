@@ -3,7 +3,9 @@
 Meshes are decimated before drawing: each geometry of the robot is replaced by the convex hull of
 at most ``points_per_geometry`` of its hull vertices (hand-written: trimesh's quadric decimation
 needs ``fast_simplification``, which umr-pin does not depend on, and hulls of links look right at
-thumbnail size); a source surface keeps a random subset of at most ``max_faces`` triangles.  Each
+thumbnail size); a source surface is simplified by grid vertex clustering on its template
+(:func:`cluster_mesh`, 2.5 cm cells), the same clusters for every frame.  With a source, the
+robot's camera turns by the robot's heading at the first frame (the source starts facing +x).  Each
 frame is then drawn as flat-shaded 2-D polygons in an orthographic camera, far faces first
 (painter's algorithm), which takes ~0.1-0.3 s per frame instead of several seconds for mplot3d.
 
@@ -93,12 +95,52 @@ def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> Ro
     return RobotRenderMesh(np.concatenate(local), np.concatenate(faces), np.concatenate(joint))
 
 
-def decimate_faces(faces: np.ndarray, max_faces: int = 4000, seed: int = 0) -> np.ndarray:
-    """A random subset of at most ``max_faces`` rows of ``faces`` (F, 3)."""
-    faces = np.asarray(faces)
-    if len(faces) <= max_faces:
-        return faces
-    return faces[np.sort(np.random.default_rng(seed).choice(len(faces), max_faces, replace=False))]
+@dataclass(frozen=True)
+class ClusteredMesh:
+    """A vertex-clustered (grid) simplification of a deforming mesh.
+
+    Attributes:
+        cluster: (V,) cluster index of every original vertex.
+        faces: (F', 3) faces over clusters (degenerate and duplicate faces removed).
+        counts: (C,) vertices per cluster.
+    """
+
+    cluster: np.ndarray
+    faces: np.ndarray
+    counts: np.ndarray
+
+    def vertices(self, posed: np.ndarray) -> np.ndarray:
+        """(C, 3) cluster positions (mean of their vertices) from posed vertices (V, 3)."""
+        out = np.zeros((len(self.counts), 3))
+        np.add.at(out, self.cluster, np.asarray(posed, dtype=float))
+        return out / self.counts[:, None]
+
+
+def cluster_mesh(template: np.ndarray, faces: np.ndarray, cell: float = 0.025) -> ClusteredMesh:
+    """Grid vertex clustering of ``template`` (V, 3) with cubes of ``cell`` metres.
+
+    Hand-written rather than trimesh's quadric decimation (it needs ``fast_simplification``): the
+    clusters are fixed on the template, so one simplification serves every frame of the clip.
+    """
+    key = np.floor(np.asarray(template, dtype=float) / cell).astype(np.int64)
+    _, cluster = np.unique(key, axis=0, return_inverse=True)
+    cluster = cluster.reshape(-1)
+    f = cluster[np.asarray(faces, dtype=np.int64)]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    f = np.unique(f, axis=0) if len(f) else f.reshape(0, 3)
+    return ClusteredMesh(cluster, f, np.bincount(cluster).astype(float))
+
+
+def heading_deg(robot, q: np.ndarray) -> float:
+    """Yaw (deg, about +z from +x) of the robot's forward direction at ``q``.
+
+    The description's forward axis is ``R_b^T e_x`` (``R_b`` = :attr:`RobotModel.base_rotation`);
+    at ``q`` it points along ``R_root R_b^T e_x``.
+    """
+    from umr_pin.conventions import quat_xyzw_to_matrix
+
+    f = quat_xyzw_to_matrix(np.asarray(q, dtype=float)[3:7]) @ robot.base_rotation.T @ np.array([1.0, 0.0, 0.0])
+    return float(np.degrees(np.arctan2(f[1], f[0])))
 
 
 def draw_triangles(ax, tris: np.ndarray, camera: Camera, color: np.ndarray, centre: np.ndarray | None = None,
@@ -154,25 +196,33 @@ def render_robot(robot, q: np.ndarray, path: str | Path, size: tuple[int, int] =
     return save_figure(fig, path)
 
 
-def _source_view(source, frame: int, faces: np.ndarray, scale: float):
-    v = source.vertices([frame])[0] * scale
+def _source_view(source, frame: int, mesh: ClusteredMesh, scale: float):
+    v = mesh.vertices(source.vertices([frame])[0]) * scale
     c = v.mean(axis=0)
     zmax = float(v[:, 2].max())
-    return v[faces], np.array([c[0], c[1], 0.5 * zmax]), 0.6 * max(zmax, 1e-3)
+    return v[mesh.faces], np.array([c[0], c[1], 0.5 * zmax]), 0.6 * max(zmax, 1e-3)
 
 
-def _draw_frame(fig, robot, rmesh, q, data, camera, source=None, source_frame=None, source_faces=None,
-                source_scale=1.0, label=""):
+def _draw_frame(fig, robot, rmesh, q, data, camera, source=None, source_frame=None, source_mesh=None,
+                source_scale=1.0, label="", robot_camera=None):
     cols = 2 if source is not None else 1
     ax = fig.add_axes((0, 0, 1.0 / cols, 1))
     tris, centre, half = _robot_view(robot, rmesh, q, data)
-    draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+    draw_triangles(ax, tris, robot_camera or camera, ROBOT_COLOR, centre, half)
     if label:
         ax.text(0.03, 0.97, label, transform=ax.transAxes, fontsize=8, va="top")
     if source is not None:
         ax2 = fig.add_axes((0.5, 0, 0.5, 1))
-        stris, scentre, shalf = _source_view(source, source_frame, source_faces, source_scale)
+        stris, scentre, shalf = _source_view(source, source_frame, source_mesh, source_scale)
         draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
+
+
+def _robot_camera(robot, qs: np.ndarray, camera: Camera, source) -> Camera:
+    """With a source (which starts facing +x), turn the robot's camera by the robot's heading at the
+    first frame, so both are seen from the same side even when a tool kept another heading."""
+    if source is None:
+        return camera
+    return Camera(camera.azimuth + heading_deg(robot, qs[0]), camera.elevation)
 
 
 def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int] | None = None, source=None,
@@ -196,18 +246,19 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
     fig = figure(panel * len(frames) / 100.0, panel * rows / 100.0)
     rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
     data = robot.model.createData()
-    sfaces = decimate_faces(source.faces) if source is not None else None
+    smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(T) if source_ids is None else np.asarray(source_ids)
+    rcam = _robot_camera(robot, qs, camera, source)
     w, h = 1.0 / len(frames), 1.0 / rows
     for k, t in enumerate(frames):
         ax = fig.add_axes((k * w, (rows - 1) * h, w, h))
         tris, centre, half = _robot_view(robot, rmesh, qs[t], data)
-        draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+        draw_triangles(ax, tris, rcam, ROBOT_COLOR, centre, half)
         ax.text(0.04, 0.96, f"frame {t}" + (f"  {t / fps:.2f} s" if fps else ""), transform=ax.transAxes,
                 fontsize=7, va="top")
         if source is not None:
             ax2 = fig.add_axes((k * w, 0, w, h))
-            stris, scentre, shalf = _source_view(source, int(ids[t]), sfaces, 1.0)
+            stris, scentre, shalf = _source_view(source, int(ids[t]), smesh, 1.0)
             draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
     return save_figure(fig, path)
 
@@ -220,13 +271,15 @@ def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None,
 
     rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
     data = robot.model.createData()
-    sfaces = decimate_faces(source.faces) if source is not None else None
+    smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
+    rcam = _robot_camera(robot, qs, camera, source)
     cols = 2 if source is not None else 1
     images = []
     for t in range(0, len(qs), max(1, int(stride))):
         fig = figure(size * cols / 100.0, size / 100.0)
-        _draw_frame(fig, robot, rmesh, qs[t], data, camera, source, int(ids[t]), sfaces, 1.0, f"{t / fps:.2f} s")
+        _draw_frame(fig, robot, rmesh, qs[t], data, camera, source, int(ids[t]), smesh, 1.0, f"{t / fps:.2f} s",
+                    rcam)
         fig.canvas.draw()
         images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]).quantize(64))
     duration = int(round(1000.0 * max(1, int(stride)) / fps))

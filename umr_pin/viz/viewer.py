@@ -12,9 +12,8 @@ Scene (paths under ``/meshcat``):
 * ``robot/<link>``: one triangle mesh per moving joint (named after the link it moves) (the hull-decimated geometry of
   :func:`umr_pin.viz.render.robot_render_mesh`, in the joint frame); the animation sets each
   node's transform to the joint placement ``oMi`` of every frame;
-* ``source/f<k>``: when a source is given, a translucent point cloud of the source surface per
-  shown frame (every ``ghost_stride``-th), its ``visible`` property animated so one ghost shows at
-  a time;
+* ``source/f<k>``: when a source is given, a translucent simplified source mesh per shown frame
+  (every ``ghost_stride``-th), its ``visible`` property animated so one ghost shows at a time;
 * meshcat's "Animations" panel gives play / pause / reset and the time slider.
 
 After the commands, a small script writes what the viewer actually loaded into
@@ -47,12 +46,15 @@ _INFO_JS = """
   var links = Object.keys(robot.children).sort();
   var source = viewer.scene_tree.find(["meshcat", "source"]);
   var ghosts = Object.keys(source.children).length;
+  var shown = Object.keys(source.children).filter(function (k) {
+    return source.children[k].object.visible; }).length;
   var clips = (viewer.animator.actions || []).map(function (a) { return a.getClip(); });
   var frames = 0;
   clips.forEach(function (c) { c.tracks.forEach(function (t) { frames = Math.max(frames, t.times.length); }); });
   info.setAttribute("data-links", JSON.stringify(links));
   info.setAttribute("data-frames", String(frames));
   info.setAttribute("data-ghosts", String(ghosts));
+  info.setAttribute("data-visibleghosts", String(shown));
   info.setAttribute("data-duration", String(viewer.animator.duration || 0));
   info.textContent = links.length + " links, " + frames + " frames";
 })();
@@ -89,10 +91,11 @@ def joint_link_name(model: pin.Model, joint_id: int) -> str:
 
 
 def viewer_commands(robot, qs: np.ndarray, fps: float, source=None, source_ids: np.ndarray | None = None,
-                    ghost_stride: int | None = None, ghost_points: int = 1500, rmesh=None) -> list[bytes]:
+                    ghost_stride: int | None = None, ghost_cell: float = 0.03, rmesh=None) -> list[bytes]:
     """msgpack-encoded meshcat commands drawing and animating ``qs`` (T, nq) at ``fps``.
 
-    Ghost frames default to at most 120 evenly spaced frames.
+    Ghost frames default to at most 120 evenly spaced frames; the ghost mesh is the source surface
+    clustered on a grid of ``ghost_cell`` metres (:func:`umr_pin.viz.render.cluster_mesh`).
     """
     from umr_pin.viz.render import robot_render_mesh
 
@@ -127,20 +130,23 @@ def viewer_commands(robot, qs: np.ndarray, fps: float, source=None, source_ids: 
             [list(map(float, animation.js_quaternion(M))) for M in mats])
         anim.clips[root.append("robot").append(names[j])] = clip
     if source is not None:
+        from umr_pin.viz.render import cluster_mesh
+
         ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
         stride = ghost_stride or max(1, int(np.ceil(len(qs) / 120)))
         shown = list(range(0, len(qs), stride))
-        rng = np.random.default_rng(0)
-        sel = np.sort(rng.choice(source.n_vertices, min(ghost_points, source.n_vertices), replace=False))
-        pmat = geometry.PointsMaterial(size=0.012, color=SOURCE_RGB)
+        smesh = cluster_mesh(source.template, source.faces, ghost_cell)
+        faces = smesh.faces.astype(np.uint32)
+        gmat = geometry.MeshLambertMaterial(color=SOURCE_RGB, opacity=0.35, transparent=True)
         for k, t in enumerate(shown):
-            v = source.vertices([int(ids[t])])[0][sel].astype(np.float32)
+            v = smesh.vertices(source.vertices([int(ids[t])])[0]).astype(np.float32)
             path = root.append("source").append(f"f{t}")
-            out.append(pack(commands.SetObject(geometry.PointsGeometry(v.T), pmat, path)))
-            clip = animation.AnimationClip(fps=fps)
+            out.append(pack(commands.SetObject(geometry.TriangularMeshGeometry(v, faces), gmat, path)))
+            out.append(pack(commands.SetProperty("visible", k == 0, path)))  # before the clip plays
             end = shown[k + 1] if k + 1 < len(shown) else len(qs)
-            keys = sorted({0, t, end} - {len(qs)}) if t > 0 else sorted({0, end} - {len(qs)})
+            keys = sorted({0, t, end} - {len(qs)})
             vals = [bool(t <= key < end) for key in keys]
+            clip = animation.AnimationClip(fps=fps)
             clip.tracks["visible"] = animation.AnimationTrack("visible", "boolean", keys, vals)
             anim.clips[path] = clip
     out.append(pack(commands.SetAnimation(anim, play=False, repetitions=0)))
