@@ -321,3 +321,16 @@ def test_shared_gmr_clip_matches_the_data_readme(g1, evaluator, shared_data):
     assert 0.02 <= m["floor"]["median_clearance"] <= 0.03  # feet hovering 2-3 cm
     assert 0.08 <= m["foot_sliding"]["median"] <= 0.25  # README: ~0.15 m/s in contact
     assert m["joint_limits_description"]["count"] == 0  # against the URDF's own limits
+
+
+@pytest.mark.shared_data
+def test_shared_gmr_clip_against_its_bvh_source(g1, evaluator, shared_data):
+    from umr_pin.sources.bvh_drive import bvh_surface_motion
+
+    source = bvh_surface_motion(shared_data / "bvh" / "cmu_131_01.bvh")
+    traj = read_trajectory(shared_data / "gmr" / "cmu_131_01_g1_h1.75.npz")  # every 4th BVH frame
+    m = evaluator.evaluate(traj, source=source).metrics
+    assert m["contacts"]["recall"] > 0.6 and m["contacts"]["precision"] > 0.6  # a walk keeps most contacts
+    # GMR keeps the clip's own heading; our source starts facing +x: the yaw fit finds the turn
+    assert abs(m["root_path"]["yaw_offset_deg"]) > 30
+    assert m["root_path"]["max"] < 0.5 < m["root_path"]["max_unaligned"]
