@@ -10,19 +10,43 @@ from __future__ import annotations
 
 import functools
 import logging
+import re
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from umr_pin.conventions import yup_to_zup
 from umr_pin.errors import InputError
 
 log = logging.getLogger(__name__)
 
 
+_COLLADA_UP = re.compile(rb"<up_axis>\s*([XYZ])_UP\s*</up_axis>")
+
+
+def collada_up_rotation(path: str) -> np.ndarray | None:
+    """Rotation (3, 3) taking a COLLADA file's declared up axis to +z, or None when it is Z_UP/absent.
+
+    trimesh and coal both ignore ``<up_axis>``; iCub's meshes declare ``Y_UP`` and come out rotated
+    (feet sideways, head in front of the neck) unless it is applied, as COLLADA viewers do.
+    """
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    m = _COLLADA_UP.search(head)
+    if not m or m.group(1) == b"Z":
+        return None
+    if m.group(1) == b"Y":
+        return yup_to_zup()
+    return np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # X_UP: x -> z
+
+
 @functools.lru_cache(maxsize=512)
 def _load_mesh_file(path: str) -> trimesh.Trimesh:
-    """Load a mesh file once per process (DAE, STL, OBJ ...) as a single Trimesh, units as stored."""
+    """Load a mesh file once per process (DAE, STL, OBJ ...) as a single Trimesh, units as stored.
+
+    COLLADA files are turned from their declared up axis to z up (:func:`collada_up_rotation`).
+    """
     if not Path(path).is_file():
         raise InputError(f"mesh file {path} does not exist")
     try:
@@ -31,6 +55,10 @@ def _load_mesh_file(path: str) -> trimesh.Trimesh:
         raise InputError(f"mesh file {path} could not be read ({e})") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(f"mesh file {path} holds no triangles")
+    if path.lower().endswith(".dae"):
+        R = collada_up_rotation(path)
+        if R is not None:
+            loaded = trimesh.Trimesh(vertices=loaded.vertices @ R.T, faces=loaded.faces, process=False)
     return loaded
 
 
