@@ -9,8 +9,8 @@ import pytest
 
 from umr_pin.errors import InputError
 from umr_pin.evaluate.feet import track_foot, track_rigid_foot
-from umr_pin.evaluate.geometry import joint_placements
 from umr_pin.evaluate.fidelity import PointCorrespondence
+from umr_pin.evaluate.geometry import joint_placements
 from umr_pin.evaluate.limits import limit_violations
 from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, summarize
 from umr_pin.evaluate.self_collision import self_penetration

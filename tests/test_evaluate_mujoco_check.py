@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ mujoco = pytest.importorskip("mujoco", reason="the [mujoco] extra is not install
 def g1_pair(tmp_path_factory, g1_urdf):
     """(kinematic G1 RobotModel, MJCF text) from example-robot-data's URDF without its meshes."""
     urdf, _ = g1_urdf
-    text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", open(urdf).read(), flags=re.S)
+    text = re.sub(r"<visual>.*?</visual>|<collision>.*?</collision>", "", Path(urdf).read_text(), flags=re.DOTALL)
     folder = tmp_path_factory.mktemp("g1")
     src = folder / "g1.urdf"
     src.write_text(text)

@@ -9,8 +9,15 @@ from PIL import Image
 from umr_pin.robot.model import RobotModel
 from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.viz.plots import plot_report_series
-from umr_pin.viz.render import (Camera, cluster_mesh, contact_sheet, heading_deg, render_gif, render_robot,
-                                robot_render_mesh)
+from umr_pin.viz.render import (
+    Camera,
+    cluster_mesh,
+    contact_sheet,
+    heading_deg,
+    render_gif,
+    render_robot,
+    robot_render_mesh,
+)
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +53,7 @@ def test_render_robot_size_and_robot_in_the_middle(g1, rmesh, tmp_path):
 def test_view_follows_the_root_and_the_back_view_mirrors_the_front(g1, rmesh, tmp_path):
     q = g1.set_root_on_floor(g1.neutral())
     q[7 + g1.joint_index("left_shoulder_roll_joint")] = 1.5  # left arm out: the pose is not symmetric
-    render = lambda q_, name, az: _ink(render_robot(g1, q_, tmp_path / name, size=(200, 200), rmesh=rmesh,  # noqa: E731
+    render = lambda q_, name, az: _ink(render_robot(g1, q_, tmp_path / name, size=(200, 200), rmesh=rmesh,
                                                     camera=Camera(az, 0)))
     front = render(q, "front.png", 0)
     q2 = q.copy()
@@ -112,4 +119,4 @@ def test_metric_series_plot(tmp_path):
     series = {"lowest_height": np.linspace(0, 0.1, 30), "max_joint_speed": np.ones(30)}
     path = plot_report_series(series, 30.0, tmp_path / "series.png", title="clip")
     img = Image.open(path)
-    assert img.size[0] == 800 and img.size[1] == int(round((1.6 * 2 + 0.6) * 100))
+    assert img.size[0] == 800 and img.size[1] == round((1.6 * 2 + 0.6) * 100)

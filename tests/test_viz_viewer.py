@@ -30,7 +30,7 @@ def _load_in_chromium(path) -> dict[str, str]:
     cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
            "--disable-dev-shm-usage", "--no-first-run", "--use-gl=swiftshader", "--enable-unsafe-swiftshader",
            "--virtual-time-budget=3000", "--dump-dom", path.resolve().as_uri()]
-    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
+    dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False).stdout
     m = re.search(r'<div id="umr-info"([^>]*)>', dom)
     assert m, "the page did not load (no umr-info element in the DOM)"
     attrs = dict(re.findall(r'data-([a-z]+)="([^"]*)"', m.group(1)))

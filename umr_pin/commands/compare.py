@@ -78,8 +78,12 @@ def load_source(path: str | Path):
 
 def run(args: argparse.Namespace) -> int:
     """Compare ``args.a`` with ``args.b``; prints the table, writes JSON/plots when asked; returns 0."""
-    from umr_pin.evaluate.compare import compare, format_comparison, most_different_joints
-    from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, _json_safe
+    from umr_pin.evaluate.compare import (
+        compare,
+        format_comparison,
+        most_different_joints,
+    )
+    from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, json_safe
     from umr_pin.io.atomic import write_text
     from umr_pin.io.readers import read_trajectory
     from umr_pin.robot.model import RobotModel
@@ -104,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         result["mujoco_check"] = mujoco_fk_check(robot, args.mjcf)
         print(format_check(result["mujoco_check"]))
     if args.json:
-        write_text(args.json, json.dumps(_json_safe(result), indent=2) + "\n")
+        write_text(args.json, json.dumps(json_safe(result), indent=2) + "\n")
         log.info("wrote %s", args.json)
     if args.plots:
         from umr_pin.viz.plots import plot_joint_curves, plot_metric_bars

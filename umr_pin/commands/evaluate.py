@@ -47,7 +47,13 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate every file; returns 0."""
     from umr_pin.commands.compare import _robot_id, load_source
     from umr_pin.errors import InputError
-    from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, format_table, summarize, _json_safe
+    from umr_pin.evaluate.report import (
+        EvalSettings,
+        RobotEvaluator,
+        format_table,
+        json_safe,
+        summarize,
+    )
     from umr_pin.io.atomic import write_text
     from umr_pin.io.readers import read_trajectory
     from umr_pin.robot.model import RobotModel
@@ -89,12 +95,12 @@ def run(args: argparse.Namespace) -> int:
                 contact_sheet(ev.robot, qs, out / f"{stem}.sheet.png", source=source, fps=traj.fps,
                               rmesh=render_meshes[rid])
             if args.gif:
-                stride = max(1, int(round(traj.fps / 15.0)))
+                stride = max(1, round(traj.fps / 15.0))
                 render_gif(ev.robot, qs, out / f"{stem}.gif", traj.fps, source=source, stride=stride,
                            rmesh=render_meshes[rid])
     summary = summarize(reports)
     print(format_table(summary))
     if out is not None:
-        write_text(out / "summary.json", json.dumps(_json_safe(summary), indent=2) + "\n")
+        write_text(out / "summary.json", json.dumps(json_safe(summary), indent=2) + "\n")
         log.info("wrote %d reports and summary.json to %s", len(reports), out)
     return 0

@@ -21,7 +21,7 @@ import logging
 import numpy as np
 import pinocchio as pin
 
-from umr_pin.evaluate.report import RobotEvaluator, SUMMARY_COLUMNS, metric_value
+from umr_pin.evaluate.report import SUMMARY_COLUMNS, RobotEvaluator, metric_value
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +43,7 @@ def align(a, b, by: str = "auto"):
     if by not in ("auto", "time", "frame_ids"):
         raise InputError(f"compare: alignment {by!r} is unknown; expected 'auto', 'time' or 'frame_ids'")
     b = b.resample(a.fps) if b.fps != a.fps else b
-    pick = lambda t, rows: Trajectory(t.root_pos[rows], t.root_quat_xyzw[rows], t.joints[rows],  # noqa: E731
+    pick = lambda t, rows: Trajectory(t.root_pos[rows], t.root_quat_xyzw[rows], t.joints[rows],
                                       t.joint_names, t.fps, t.source,
                                       None if t.frame_ids is None else t.frame_ids[rows])
     usable = _increasing(a.frame_ids) and _increasing(b.frame_ids)
@@ -100,7 +100,7 @@ def compare(a, b, robot, evaluator: RobotEvaluator | None = None, source=None, m
     qa, qb = ev.configurations(a), ev.configurations(b)
     d = np.abs(qa[:, 7:] - qb[:, 7:])
     names = robot.joint_names
-    out: dict = {"frames": int(len(qa)), "fps": float(a.fps), "a": a.source, "b": b.source}
+    out: dict = {"frames": len(qa), "fps": float(a.fps), "a": a.source, "b": b.source}
     out["joints"] = {
         "mean": float(d.mean()), "max": float(d.max()) if d.size else 0.0,
         "per_joint": {n: {"mean": float(d[:, k].mean()), "max": float(d[:, k].max())} for k, n in enumerate(names)},
@@ -146,7 +146,7 @@ def format_comparison(result: dict) -> str:
              "joints that differ most: " + ", ".join(f"{n} ({j['per_joint'][n]['max']:.3g})"
                                                      for n in most_different_joints(result))]
     if "side_by_side" in result:
-        fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+        fmt = lambda v: "-" if v is None else f"{v:.4g}"
         units = {c: u for c, _, u in SUMMARY_COLUMNS}
         lines.append(f"{'metric':<16}{'A':>12}{'B':>12}  unit")
         for col, (va, vb) in result["side_by_side"].items():

@@ -42,7 +42,7 @@ class Feet:
 
 def leaf_joints(model: pin.Model) -> list[int]:
     """Joint ids (>= 1) that are no joint's parent."""
-    parents = set(int(p) for p in list(model.parents)[1:])
+    parents = {int(p) for p in list(model.parents)[1:]}
     return [j for j in range(1, model.njoints) if j not in parents]
 
 
@@ -125,7 +125,7 @@ def track_rigid_foot(local: np.ndarray, R: np.ndarray, o: np.ndarray, fps: float
         i_star[s:s + chunk] = z.argmin(axis=1)
     l = local[i_star]  # (T, 3) the material point lowest at each frame
     rows = np.arange(T)
-    at = lambda k: np.einsum("tij,tj->ti", R[k], l) + o[k]  # noqa: E731 - that point at frames k (T,)
+    at = lambda k: np.einsum("tij,tj->ti", R[k], l) + o[k]
     p = at(rows)
     height = p[:, 2] - z_floor
     if T < 2:

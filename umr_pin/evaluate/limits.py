@@ -6,7 +6,7 @@ m).  An entry counts when ``e_tj > tol``; the worst is ``max e_tj`` with its joi
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -117,7 +117,7 @@ def mujoco_fk_check(robot, mjcf: str | os.PathLike, qs: np.ndarray | None = None
         "joints_only_in_mjcf": only_mjcf,
         "joints_only_in_model": only_model,
         "free_joint": bool(free),
-        "configurations": int(len(qs)),
+        "configurations": len(qs),
         "tolerance": float(tol),
     }
     if not out["agree"]:

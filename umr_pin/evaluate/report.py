@@ -24,9 +24,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -79,7 +79,7 @@ class ClipReport:
     series: dict[str, np.ndarray] = field(default_factory=dict)
 
     def to_json(self) -> str:
-        return json.dumps(_json_safe(self.metrics), indent=2, sort_keys=False)
+        return json.dumps(json_safe(self.metrics), indent=2, sort_keys=False)
 
     def write(self, path: str | Path) -> Path:
         """Write the metrics as JSON to ``path`` atomically; returns the path."""
@@ -87,13 +87,13 @@ class ClipReport:
         return Path(path)
 
 
-def _json_safe(x):
+def json_safe(x):
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _json_safe(x.tolist())
+        return json_safe(x.tolist())
     if isinstance(x, (np.floating, float)):
         return None if not math.isfinite(float(x)) else float(x)
     if isinstance(x, (np.integer,)):
@@ -185,7 +185,7 @@ class RobotEvaluator:
             "format": REPORT_FORMAT,
             "trajectory": traj.source,
             "robot": robot.id,
-            "frames": int(len(qs)),
+            "frames": len(qs),
             "fps": float(traj.fps),
             "settings": asdict(s),
             "floor": floor_penetration(lowest, s.z_floor, s.penetration_tol),
@@ -210,7 +210,7 @@ class RobotEvaluator:
             metrics.update(self._source_metrics(traj, qs, tracks, source, correspondence, series))
         elif correspondence is not None:
             raise InputError("evaluate: a correspondence needs the source motion it refers to (source=...)")
-        return ClipReport(_json_safe(metrics), series)
+        return ClipReport(json_safe(metrics), series)
 
     def _scale(self, source, correspondence) -> float:
         """Human-to-robot scale: the setting, else the correspondence's, else robot / template height."""
@@ -226,8 +226,13 @@ class RobotEvaluator:
         return self.robot.height / h
 
     def _source_metrics(self, traj, qs, tracks, source, correspondence, series) -> dict:
-        from umr_pin.evaluate.source_contacts import (contact_preservation, root_path_deviation, source_foot_tracks,
-                                                      source_frames, source_pelvis)
+        from umr_pin.evaluate.source_contacts import (
+            contact_preservation,
+            root_path_deviation,
+            source_foot_tracks,
+            source_frames,
+            source_pelvis,
+        )
 
         s = self.settings
         ids = source_frames(len(qs), traj.fps, source, traj.frame_ids)
@@ -312,7 +317,7 @@ def format_table(summary: dict) -> str:
     """A fixed-width text table of :func:`summarize`'s output."""
     cols = summary["columns"]
     width = max([len("clip")] + [len(r["clip"]) for r in summary["rows"]] + [4])
-    fmt = lambda v: "-" if v is None else f"{v:.4g}"  # noqa: E731
+    fmt = lambda v: "-" if v is None else f"{v:.4g}"
     lines = ["  ".join([f"{'clip':<{width}}"] + [f"{c:>12}" for c in cols])]
     for row in summary["rows"] + [dict(clip="MEAN", **summary["mean"]), dict(clip="MAX", **summary["max"])]:
         lines.append("  ".join([f"{row['clip']:<{width}}"] + [f"{fmt(row.get(c)):>12}" for c in cols]))

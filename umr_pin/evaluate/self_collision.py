@@ -56,7 +56,7 @@ def self_penetration(robot, qs: np.ndarray, checker: CollisionSet | None = None,
         "frame_share": float(pen.mean()) if T else 0.0,
         "worst_frame": t_w if pen.any() else None,
         "worst_pair": pair,
-        "pairs_checked": int(len(checker.pairs)) if checker is not None else 0,
+        "pairs_checked": len(checker.pairs) if checker is not None else 0,
         "tolerance": float(tol),
         "method": "coal signed distance on convex hulls of the collision geometry (robot.collision.CollisionSet: "
                   "non-adjacent links, pairs touching in the T-pose excluded)",

@@ -5,8 +5,8 @@ Every function writes one PNG atomically and returns its path.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -16,9 +16,9 @@ Camera: it sits in direction ``d = (cos e cos a, cos e sin a, sin e)`` from the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -282,7 +282,7 @@ def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None,
                     rcam)
         fig.canvas.draw()
         images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]).quantize(64))
-    duration = int(round(1000.0 * max(1, int(stride)) / fps))
+    duration = round(1000.0 * max(1, int(stride)) / fps)
     write_with(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                                                 duration=duration, loop=0))
     return Path(path)

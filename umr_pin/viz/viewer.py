@@ -104,7 +104,7 @@ def viewer_commands(robot, qs: np.ndarray, fps: float, source=None, source_ids: 
     model = robot.model
     root = McPath(("meshcat",))
     out: list[bytes] = []
-    pack = lambda cmd: umsgpack.packb(cmd.lower())  # noqa: E731
+    pack = lambda cmd: umsgpack.packb(cmd.lower())
     names = {}
     material = geometry.MeshLambertMaterial(color=ROBOT_RGB)
     for j, (v, f) in _joint_meshes(robot, rmesh).items():
