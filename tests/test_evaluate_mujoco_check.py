@@ -80,3 +80,23 @@ def test_an_unrelated_mjcf_is_an_input_error(g1_pair, tmp_path):
     path = _write(tmp_path, '<mujoco><worldbody><body name="box"><geom size="0.1"/></body></worldbody></mujoco>')
     with pytest.raises(InputError, match="same robot"):
         mujoco_fk_check(robot, path, qs=np.atleast_2d(robot.neutral()))
+
+
+def test_compare_command_reports_the_mujoco_check(g1_pair, tmp_path, capsys):
+    import json
+
+    from umr_pin.cli import main
+    from umr_pin.conventions import qpos_pin_to_mujoco
+
+    robot, text = g1_pair
+    mjcf = _write(tmp_path, text)
+    qs = np.repeat(robot.neutral()[None], 3, axis=0)
+    clip = tmp_path / "clip.npz"
+    np.savez(clip, qpos=qpos_pin_to_mujoco(qs), robot_joint_names=np.array(robot.joint_names), fps=30.0)
+    out = tmp_path / "cmp.json"
+    code = main(["compare", str(clip), str(clip), "--robot", str(robot.spec.description), "--mjcf", str(mjcf),
+                 "--check-mjcf", "--no-self-collision", "--json", str(out)])
+    assert code == 0
+    check = json.loads(out.read_text())["mujoco_check"]
+    assert check["agree"] and check["max_error"] < FK_TOLERANCE
+    assert "MuJoCo FK check" in capsys.readouterr().out
