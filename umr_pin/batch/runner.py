@@ -227,7 +227,7 @@ def run_batch(plan: BatchPlan, executor: Executor, *, force: bool = False, dry_r
         return BatchReport(tuple(outcomes), None, dry_run=True)
     from tqdm import tqdm
 
-    workers = getattr(executor, "workers", None)
+    workers = getattr(executor, "workers", None) or getattr(executor, "num_cpus", None)
     with output_root_lock(plan.output_root):
         remove_leftovers(plan.output_root, plan.jobs)
         to_run, outcomes = _classify(plan, force)
