@@ -68,9 +68,8 @@ def _raw_geometry_model(cs):
     import coal
     import pinocchio as pin
 
-    from umr_pin.robot.surface import link_geometry
 
-    parts = link_geometry(cs.robot).parts(("collision", "visual"))
+    parts = cs.robot.link_geometry.parts(("collision", "visual"))
     meshes = {}
     for ps in parts.values():
         for p in ps:

@@ -14,7 +14,6 @@ from scipy.spatial import ConvexHull, cKDTree
 from umr_pin.errors import ConfigError
 from umr_pin.robot import RobotModel
 from umr_pin.robot.collision import CollisionSet
-from umr_pin.robot.surface import link_geometry
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +171,7 @@ def test_human_uses_visual_hulls_and_simple_humanoid_capsules():
     assert {o.kind for o in cs.objects} == {"skeleton"}
     assert all(isinstance(g.geometry, (coal.Capsule, coal.Sphere)) for g in cs.geometry_model.geometryObjects[:-1])
     # known answer: the lowest capsule point is the lowest bone end minus the capsule radius
-    geo = link_geometry(simple, q)
+    geo = simple.link_geometry
     data = simple.forward(q)
     ends = [data.oMi[j].act(e)[2] for j, parts in geo.skeleton.items() for p in parts for e in p.segment[:2]]
     f = cs.floor_distances(q)

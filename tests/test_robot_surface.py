@@ -18,7 +18,6 @@ from umr_pin.robot.meshes import geometry_mesh
 from umr_pin.robot.surface import (
     SOURCES,
     corner_smoothed_normals,
-    link_geometry,
     robot_surface,
 )
 
@@ -190,7 +189,7 @@ def test_inner_shells_of_talos_are_filtered(talos):
 def test_skeleton_fallback_for_simple_humanoid():
     robot = RobotModel.load("simple_humanoid")
     q = robot.set_root_on_floor(robot.neutral())
-    geo = link_geometry(robot, q)
+    geo = robot.link_geometry
     assert geo.geometry_poor
     # its collision "test" capsule (radius 1 m) and 1-m box are rejected as degenerate
     assert not geo.usable["collision"] and not geo.usable["visual"]

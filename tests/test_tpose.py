@@ -42,14 +42,6 @@ def _angle(a, b):
     return np.degrees(np.arccos(np.clip(np.dot(a, b) / np.linalg.norm(a) / np.linalg.norm(b), -1, 1)))
 
 
-def _lowest_points(robot, q, geometry: str):
-    """(P, 3) geometry vertices, or frame origins when the limbs carry no geometry (simple_humanoid)."""
-    if geometry == "mesh":
-        return robot.geometry_vertices(q)
-    data = robot.forward(q)
-    return np.array([data.oMf[i].translation for i in range(1, robot.model.nframes)])
-
-
 @pytest.mark.parametrize("rid", list_ids())
 def test_tpose_geometry(robots, rid):
     robot = robots(rid)
@@ -81,8 +73,8 @@ def test_tpose_geometry(robots, rid):
             assert _angle(seg, arm.side * np.array([0.0, 1.0, 0.0])) <= 30.0  # sideways (Romeo: 25, yaw limits)
         assert abs(H[2] - S[2]) <= 0.05 * height, arm.name
         assert report[arm.name]["clearance_m"] > 0.02  # hands far from the body
-    floor_pts = _lowest_points(robot, q, report["geometry"])
-    assert abs(floor_pts[:, 2].min()) < 1e-6  # standing on z = 0
+    # standing on z = 0 (the geometry of every link: meshes, or skeleton capsules for simple_humanoid)
+    assert abs(robot.geometry_vertices(q)[:, 2].min()) < 1e-6
     for leg in limbs.legs:
         Hh, K, A = p(thigh_top(robot, leg)), p(leg.middle), p(leg.end)
         for seg in (K - Hh, A - K):

@@ -40,7 +40,7 @@ import pinocchio as pin
 import trimesh
 
 from umr_pin.errors import ConfigError
-from umr_pin.robot.surface import LinkPart, link_geometry
+from umr_pin.robot.surface import LinkPart
 
 log = logging.getLogger(__name__)
 
@@ -175,7 +175,7 @@ class CollisionSet:
         self.robot = robot
         model = robot.model
         self._config_exclusions = _config_exclusions(robot)
-        geo = link_geometry(robot, q_reference)
+        geo = robot.link_geometry
         parts = geo.parts(("collision", "visual"))
         self.geometry_model = pin.GeometryModel()
         self.objects: list[CollisionObject] = []

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from umr_pin.conventions import ROOT_NQ, ROOT_NV, matrix_to_quat_xyzw
+from umr_pin.conventions import ROOT_NQ, matrix_to_quat_xyzw
 from umr_pin.errors import ConfigError, InputError
 from umr_pin.robot.registry import RobotSpec, resolve
 
@@ -252,22 +252,24 @@ class RobotModel:
 
     # -------------------------------------------------------------------------------------- geometry
     @functools.cached_property
-    def _geometry_meshes(self):
-        """[(parent joint id, vertices (n, 3) in the joint frame)] of the visual geometry, else collision."""
-        from umr_pin.robot.meshes import geometry_mesh
+    def link_geometry(self):
+        """The geometry that represents each link (visual, else collision, else skeleton capsules).
 
-        out = []
-        for gm in (self.visual_model, self.collision_model):
-            for g in gm.geometryObjects:
-                mesh = geometry_mesh(g)
-                if mesh is not None:
-                    out.append((g.parentJoint, np.asarray(mesh.vertices)))
-            if out:
-                break
-        return out
+        See :func:`umr_pin.robot.surface.link_geometry`; the surface, the collision set and
+        :meth:`geometry_vertices` all use this one choice.
+        """
+        from umr_pin.robot.surface import link_geometry
+
+        return link_geometry(self)
+
+    @functools.cached_property
+    def _geometry_meshes(self) -> list[tuple[int, np.ndarray]]:
+        """[(parent joint id, vertices (n, 3) in the joint frame)] of every link's chosen geometry."""
+        return [(jid, np.asarray(part.mesh.vertices))
+                for jid, parts in self.link_geometry.parts().items() for part in parts]
 
     def geometry_vertices(self, q: np.ndarray) -> np.ndarray:
-        """(V, 3) world vertices of the visual geometry (else collision; else joint origins) at ``q``."""
+        """(V, 3) world vertices of every link's geometry (:attr:`link_geometry`) at ``q``."""
         data = self.forward(q)
         if not self._geometry_meshes:
             return np.array([data.oMi[j].translation for j in range(1, self.model.njoints)])

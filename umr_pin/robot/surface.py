@@ -179,15 +179,19 @@ def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=v, faces=f, process=False)
 
 
-def link_geometry(robot, q: np.ndarray | None = None) -> LinkGeometry:
+def link_geometry(robot) -> LinkGeometry:
     """Decide, per link, which geometry represents it (visual, collision, skeleton); see module docstring.
+
+    The skeleton height (which sets the capsule radius and the "degenerate part" size) is measured at
+    ``robot.neutral()``, so the answer is a property of the robot, not of a pose: the surface, the
+    collision set and ``RobotModel.geometry_vertices`` all see the same geometry.  Use the cached
+    ``RobotModel.link_geometry`` rather than calling this directly.
 
     Args:
         robot: a :class:`~umr_pin.robot.model.RobotModel`.
-        q: (nq,) pose at which the skeleton height is measured (default ``robot.tpose``).
     """
     model = robot.model
-    data = robot.forward(robot.tpose if q is None else q, model.createData())
+    data = robot.forward(robot.neutral(), model.createData())
     joints = np.array([data.oMi[j].translation for j in range(1, model.njoints)])
     height = max(float(np.ptp(joints[:, 2])), 1e-3)
     radius = SKELETON_RADIUS_RATIO * height
@@ -425,7 +429,7 @@ def robot_surface(robot, n_points: int = N_POINTS, seed: int = 0, q: np.ndarray 
 
 def _build_surface(robot, n_points: int, seed: int, q: np.ndarray, oversample: int) -> RobotSurface:
     t0 = time.perf_counter()
-    geo = link_geometry(robot, q)
+    geo = robot.link_geometry
     parts = geo.parts(("visual", "collision"))
     if not parts:
         raise InputError(f"robot '{robot.id}' ({robot.spec.description}) has no visual or collision geometry "

@@ -74,8 +74,6 @@ class TPoseSettings:
             from its shoulder's height.
         max_foot_tilt_deg: refuse when a foot is tilted more than this from its neutral orientation.
         min_clearance: refuse when a forearm/hand comes closer than this (m) to the rest of the body.
-        skeleton_margin: height of a robot without limb geometry = z extent of its frame origins
-            times (1 + this) (head above the top joint, soles below the ankles).
     """
 
     solver: str = "auto"
@@ -90,7 +88,6 @@ class TPoseSettings:
     max_hand_height: float = 0.05
     max_foot_tilt_deg: float = 10.0
     min_clearance: float = 0.005
-    skeleton_margin: float = 0.15
 
     def __post_init__(self):
         if self.solver not in ("auto", "placo", "dls"):
@@ -411,44 +408,27 @@ def _solve_dls(robot, targets: TPoseTargets, settings: TPoseSettings) -> tuple[n
 
 
 # ------------------------------------------------------------------------------- measurements
-def _has_limb_geometry(robot, limbs: Limbs) -> bool:
-    """True when geometry hangs on the leg and arm joints (not only on the root, like a test box)."""
-    gm = robot.visual_model if len(robot.visual_model.geometryObjects) else robot.collision_model
-    owners = {robot.model.names[g.parentJoint] for g in gm.geometryObjects}
-    return all(owners & set(c.joints) for c in limbs.legs + limbs.arms)
-
-
-def _frame_origins(robot, q: np.ndarray) -> np.ndarray:
-    """(F, 3) world origins of every frame at ``q``."""
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, q)
-    return np.array([data.oMf[i].translation for i in range(1, robot.model.nframes)])
-
-
 def _body_points(robot, limbs: Limbs, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World points of the robot at ``q`` and the Pinocchio joint id owning each.
 
-    Geometry vertices (visual, else collision) when the limbs carry geometry, else frame origins.
+    Vertices of every link's geometry (``RobotModel.link_geometry``: visual, else collision, else
+    skeleton capsules), at most ~2000 per mesh.
     """
     model = robot.model
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
-    if _has_limb_geometry(robot, limbs):
-        pts, owner = [], []
-        for jid, verts in robot._geometry_meshes:  # (joint id, vertices in the joint frame), cached by RobotModel
-            step = max(1, len(verts) // 2000)  # coarse: at most ~2000 vertices per mesh
-            v = verts[::step]
-            M = data.oMi[jid]
-            pts.append(v @ M.rotation.T + M.translation)
-            owner.append(np.full(len(v), jid))
-        return np.concatenate(pts), np.concatenate(owner)
-    frames = range(1, model.nframes)
-    return (np.array([data.oMf[i].translation for i in frames]),
-            np.array([model.frames[i].parentJoint for i in frames]))
+    pts, owner = [], []
+    for jid, verts in robot._geometry_meshes:  # (joint id, vertices in the joint frame), cached by RobotModel
+        step = max(1, len(verts) // 2000)  # coarse: at most ~2000 vertices per mesh
+        v = verts[::step]
+        M = data.oMi[jid]
+        pts.append(v @ M.rotation.T + M.translation)
+        owner.append(np.full(len(v), jid))
+    return np.concatenate(pts), np.concatenate(owner)
 
 
 def _z_range(robot, limbs: Limbs, q: np.ndarray) -> tuple[float, float]:
-    """(lowest, highest) z (m) of the robot at ``q``: every geometry vertex, else every frame origin.
+    """(lowest, highest) z (m) of the robot at ``q`` over every geometry vertex.
 
     Exact (all vertices, only their z: ``z = v . R[2] + t_z``), unlike the subsampled
     :func:`_body_points` used for the clearance.
@@ -456,9 +436,6 @@ def _z_range(robot, limbs: Limbs, q: np.ndarray) -> tuple[float, float]:
     model = robot.model
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
-    if not _has_limb_geometry(robot, limbs):
-        z = np.array([data.oMf[i].translation[2] for i in range(1, model.nframes)])
-        return float(z.min()), float(z.max())
     lo, hi = np.inf, -np.inf
     for jid, verts in robot._geometry_meshes:
         M = data.oMi[jid]
@@ -492,9 +469,8 @@ def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None,
                  settings: TPoseSettings = TPoseSettings()) -> dict:
     """Measurements of a T-pose ``q`` (default ``robot.tpose``), all in degrees and metres.
 
-    Returns a dict with ``height_m`` (z extent of the geometry, or of the frame origins times
-    ``1 + skeleton_margin`` without limb geometry), ``lowest_z``, ``geometry`` ("mesh" or
-    "skeleton"), ``torso_tilt_deg`` / ``head_tilt_deg`` (end-link z axis vs its neutral one) and
+    Returns a dict with ``height_m`` (z extent of ``RobotModel.link_geometry``, skeleton capsules for
+    a robot without real geometry), ``lowest_z``, ``geometry`` ("mesh" or "skeleton"), ``torso_tilt_deg`` / ``head_tilt_deg`` (end-link z axis vs its neutral one) and
     one entry per limb:
 
     * arms: ``upper_elevation_deg`` / ``fore_elevation_deg`` (shoulder->elbow, elbow->wrist angle
@@ -520,10 +496,10 @@ def tpose_report(robot, q: np.ndarray | None = None, limbs: Limbs | None = None,
         return _angle_deg(R @ UP, UP)
 
     pts, owner = _body_points(robot, limbs, q)
-    mesh = _has_limb_geometry(robot, limbs)
     z_lo, z_hi = _z_range(robot, limbs, q)
-    height = (z_hi - z_lo) * (1.0 if mesh else 1.0 + settings.skeleton_margin)
-    out = {"geometry": "mesh" if mesh else "skeleton", "height_m": height, "lowest_z": z_lo}
+    height = z_hi - z_lo
+    out = {"geometry": "skeleton" if robot.link_geometry.geometry_poor else "mesh", "height_m": height,
+           "lowest_z": z_lo}
     for arm in limbs.arms:
         d = arm.side * _LEFT
         S, W = p(arm.root), p(arm.end)
