@@ -1,0 +1,176 @@
+"""Per-frame contact maps from the source (reference section 2.5), in robot-scaled metres.
+
+Ground contact, over the K selected points with scaled source heights z_i and the frame's lowest
+scaled source vertex z_min (a surface-based ground estimate; the reference takes the lowest slot):
+
+    h_rel,i = z_i - z_min,     h_tgt,i = max(z_i - z_f, 0) + z_f, snapped to z_f when below ``snap``
+    active: h_tgt,i - z_f <= tau (at most ``max_ground``, lowest h_rel first, ties by index)
+    strength s_i = clip((tau - h_rel,i) / tau, strength_floor, 1)
+
+Anchors (no-slip): the points whose target snapped to the floor, at most ``max_ground``, lowest h_rel
+first; their anchor positions are kept by :class:`umr_pin.retarget.ground.AnchorTracker`.
+
+Self-contact, over selected pairs (a, b) on different, non-adjacent segments
+(:data:`~umr_pin.sources.segments.ADJACENT`), with source distances d_ab:
+
+    * global: every pair with d_ab <= tau, closest first, at most ``self_topk``, weight 1;
+    * per segment pair: the closest pair of every non-adjacent segment pair whatever its distance,
+      weights falling linearly with the distance rank from 1 (closest) to ``self_rank_min``;
+    * union, a duplicate keeps the larger weight.
+
+The distance matrix of the K points (K ~ 456) is computed once per frame with BLAS and the block
+minima are taken per segment (a loop over the <= 19 segments, never over pairs).  Whether a pair
+is one- or two-sided is decided by :class:`~umr_pin.retarget.self_contact.SelfContactPairs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from umr_pin.retarget.settings import ContactSettings
+from umr_pin.sources.segments import adjacency_matrix
+
+
+@dataclass(frozen=True)
+class GroundMap:
+    """Ground contact and anchor sets of one frame (indices into the selected points).
+
+    Attributes:
+        index: (G,) contact points, lowest h_rel first.
+        heights: (G,) target heights, metres.
+        strength: (G,) strengths in [strength_floor, 1].
+        anchor_index: (A,) anchored points (snapped to the floor), lowest first.
+        anchor_strength: (A,) their strengths.
+    """
+
+    index: np.ndarray
+    heights: np.ndarray
+    strength: np.ndarray
+    anchor_index: np.ndarray
+    anchor_strength: np.ndarray
+
+
+def ground_map(z: np.ndarray, z_min: float, settings: ContactSettings | None = None,
+               z_floor: float = 0.0) -> GroundMap:
+    """Ground contact and anchor sets from the scaled source heights ``z`` (K,) of one frame."""
+    settings = settings or ContactSettings()
+    z = np.asarray(z, dtype=float)
+    h_rel = z - float(z_min)
+    h = np.maximum(z - z_floor, 0.0)
+    h[h < settings.snap] = 0.0
+    s_all = np.clip((settings.tau - h_rel) / settings.tau, settings.strength_floor, 1.0)
+    order = np.lexsort((np.arange(len(z)), h_rel))  # lowest first, ties by index
+    contact = order[h[order] <= settings.tau][: settings.max_ground]
+    anchor = order[h[order] == 0.0][: settings.max_ground] if settings.anchors else np.zeros(0, np.int64)
+    return GroundMap(contact, h[contact] + z_floor, s_all[contact], anchor, s_all[anchor])
+
+
+@dataclass(frozen=True)
+class SelfContactMap:
+    """Self-contact pairs of one frame (indices into the selected points).
+
+    Attributes:
+        pairs: (P, 2) int, a < b in segment order.
+        distances: (P,) source distances, metres.
+        weights: (P,) pair weights in (0, 1].
+        directions: (P, 3) unit s_a - s_b (zeros where coincident).
+    """
+
+    pairs: np.ndarray
+    distances: np.ndarray
+    weights: np.ndarray
+    directions: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+
+class SelfContactMapper:
+    """Builds :class:`SelfContactMap` for the selected points' segment labels (precomputes the masks).
+
+    Args:
+        segments: (K,) labels of the selected points (-1: unsegmented, no pairs).
+        settings: :class:`ContactSettings`.
+    """
+
+    def __init__(self, segments: np.ndarray, settings: ContactSettings | None = None) -> None:
+        settings = settings or ContactSettings()
+        seg = np.asarray(segments, dtype=np.int64)
+        self.settings = settings
+        self.k = len(seg)
+        self.enabled = settings.self_contact and bool((seg >= 0).all()) and self.k > 1
+        if not self.enabled:
+            return
+        order = np.argsort(seg, kind="stable")
+        self._order = order
+        s = seg[order]
+        self._labels, self._starts = np.unique(s, return_index=True)
+        self._ends = np.append(self._starts[1:], len(s))
+        A = adjacency_matrix()
+        L = self._labels
+        # allowed segment pairs (label a < label b, not adjacent): the upper block triangle
+        self._allowed_seg = (~A[np.ix_(L, L)]) & (L[:, None] < L[None, :])
+        allowed = self._allowed_seg[np.searchsorted(L, s)[:, None], np.searchsorted(L, s)[None, :]]
+        self._allowed = allowed  # (K, K) in sorted order
+
+    def empty(self) -> SelfContactMap:
+        return SelfContactMap(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
+
+    def __call__(self, points: np.ndarray) -> SelfContactMap:
+        """Pairs for the selected source points (K, 3) of one frame (robot-scaled metres)."""
+        if not self.enabled:
+            return self.empty()
+        st = self.settings
+        P = np.asarray(points, dtype=float)[self._order]
+        sq = np.einsum("ij,ij->i", P, P)
+        D2 = sq[:, None] + sq[None, :] - 2.0 * (P @ P.T)
+        np.maximum(D2, 0.0, out=D2)
+        D2[~self._allowed] = np.inf
+        # global threshold top-k
+        ia, ib = np.nonzero(D2 <= st.tau * st.tau)
+        d2 = D2[ia, ib]
+        if len(d2) > st.self_topk:
+            keep = np.lexsort((ib, ia, d2))[: st.self_topk]
+            ia, ib, d2 = ia[keep], ib[keep], d2[keep]
+        w = np.ones(len(ia))
+        # closest pair of every allowed segment pair: per column block, then per row block
+        nl = len(self._labels)
+        col_min = np.full((self.k, nl), np.inf)
+        col_arg = np.zeros((self.k, nl), dtype=np.int64)
+        for b in range(nl):
+            blk = D2[:, self._starts[b]:self._ends[b]]
+            j = blk.argmin(axis=1)
+            col_arg[:, b] = j + self._starts[b]
+            col_min[:, b] = blk[np.arange(self.k), j]
+        pa, pb, pd = [], [], []
+        for a in range(nl):
+            blk = col_min[self._starts[a]:self._ends[a]]
+            i = blk.argmin(axis=0)
+            dmin = blk[i, np.arange(nl)]
+            ok = np.isfinite(dmin) & self._allowed_seg[a]
+            cols = np.flatnonzero(ok)
+            rows = i[cols] + self._starts[a]
+            pa.append(rows)
+            pb.append(col_arg[rows, cols])
+            pd.append(dmin[cols])
+        ca, cb, cd = np.concatenate(pa), np.concatenate(pb), np.concatenate(pd)
+        rank = np.empty(len(cd))
+        rank[np.argsort(cd, kind="stable")] = np.arange(len(cd))
+        cw = 1.0 - (1.0 - st.self_rank_min) * rank / max(len(cd) - 1, 1)
+        # union; a duplicate keeps the larger weight
+        A_ = np.concatenate([ia, ca])
+        B_ = np.concatenate([ib, cb])
+        W = np.concatenate([w, cw])
+        Dd = np.sqrt(np.concatenate([d2, cd]))
+        key = A_ * self.k + B_
+        srt = np.lexsort((-W, key))
+        _, first = np.unique(key[srt], return_index=True)
+        sel = srt[first]
+        a_orig, b_orig = self._order[A_[sel]], self._order[B_[sel]]
+        diff = P[A_[sel]] - P[B_[sel]]
+        d = Dd[sel]
+        dirs = diff / np.maximum(d, 1e-12)[:, None]
+        dirs[d < 1e-12] = 0.0
+        return SelfContactMap(np.stack([a_orig, b_orig], axis=1), d, W[sel], dirs)

@@ -1,0 +1,345 @@
+"""Stage II end to end: ``Retargeter(robot, correspondence, settings).run(motion) -> RetargetResult``.
+
+Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state):
+
+  1. targets (:mod:`.targets`): scaled source points s~_i(t) and normal targets n*_i(t) of the
+     selected set I (:mod:`.selection`), the lowest source vertex, the pelvis point and the left
+     direction, computed per chunk of frames (``targets.chunk_size``) so a clip is never whole in
+     memory;
+  2. contact maps (:mod:`.contacts`): ground contact heights and strengths, anchored points, and
+     self-contact pairs;
+  3. warm start q_init = q(t-1) of the same pass; the first frame of a pass starts from the
+     correspondence's robot T-pose turned by the source's yaw-only heading (forward = left x up,
+     R = [forward, left, up]) and moved so the robot's hips points sit on the scaled source pelvis;
+  4. damped Gauss-Newton (:class:`~.step.FrameSolver`): ``solver.first_iters`` (15) on the first
+     frame, up to ``solver.iters`` (3) later with early stop; residual blocks point and normal
+     tracking, ground contact, no-slip anchors (entering points anchor at their robot position at
+     q_init with z = z_floor; the first frame of a pass only seeds the anchors from its solution),
+     self-contact pairs, velocity and acceleration smoothness over joints AND root; hard rows joint
+     limits (box), the trust region, floor clearance of the lowest correspondence points and of the
+     CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin).
+
+Bidirectional mode merges both passes with the Viterbi selection of :mod:`.dp` over the frame costs
+measured AFTER each frame's last step (continuity over joints and root).  Then the LQR filter
+(:mod:`.filter`, root orientation included) and a final projection: every frame where the filtered
+pose goes through the floor or into self-collision by more than ``postprocess.project_tol`` is
+re-solved as the minimum-change projection min ||q (-) q_filtered||^2 under the same hard rows
+(a few Gauss-Newton/QP iterations).  A per-frame vertical shift was rejected: it lifts the whole body
+(breaking the other foot's contact) and cannot fix a hand or knee through the floor, nor a
+self-collision.  A failing QP never stops the clip: :class:`~.qp.StepQP` falls back (slack, smaller
+trust region, zero step) and the frame is flagged in ``frame_flags``.
+
+Pitfalls measured on this machine (see :mod:`.qp`, :mod:`.points`): ProxSuite warm starts with the
+preconditioner stall (it stays off); threaded OpenBLAS makes J^T J ~4x slower for these sizes (run
+workers and benchmarks with ``OPENBLAS_NUM_THREADS=1``); blocks share one bound-point kinematics
+pass instead of copying (N, 3, nv) Jacobians.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from umr_pin.conventions import ROOT_NQ, UP
+from umr_pin.errors import InputError
+from umr_pin.io.result import RetargetResult
+from umr_pin.retarget.constraints import (
+    FloorCollision,
+    FloorPoints,
+    JointLimits,
+    SelfCollision,
+)
+from umr_pin.retarget.contacts import SelfContactMapper, ground_map
+from umr_pin.retarget.dp import merge_bidirectional
+from umr_pin.retarget.filter import filter_trajectory
+from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact
+from umr_pin.retarget.points import BoundPoints
+from umr_pin.retarget.selection import Selection, select_points
+from umr_pin.retarget.self_contact import SelfContactPairs
+from umr_pin.retarget.settings import RetargetSettings
+from umr_pin.retarget.smoothness import (
+    AccelerationSmoothness,
+    VelocitySmoothness,
+    dof_weights,
+)
+from umr_pin.retarget.step import FrameResult, FrameSolver
+from umr_pin.retarget.targets import FrameTargets, TargetMap
+from umr_pin.retarget.tracking import NormalTracking, PointTracking
+from umr_pin.sources.segments import INDEX
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PassResult:
+    """One pass over the frames (in frame order, whatever the pass direction).
+
+    Attributes:
+        qpos: (T, nq) configurations.
+        cost: (T,) mean squared residual row after each frame's last step.
+        flags: (T,) int step flags.
+    """
+
+    qpos: np.ndarray
+    cost: np.ndarray
+    flags: np.ndarray
+
+
+class _PassState:
+    """Solver, anchor tracker and smoothness history of one pass."""
+
+    def __init__(self, rt: Retargeter) -> None:
+        self.solver = FrameSolver(rt.model, rt.limits, rt.settings.solver)
+        self.anchors = AnchorTracker(z_floor=rt.settings.constraints.z_floor)
+        self.q_prev: np.ndarray | None = None
+        self.q_prev2: np.ndarray | None = None
+
+
+class Retargeter:
+    """Correspondence-guided retargeting of surface motions onto one robot.
+
+    Args:
+        robot: a :class:`~umr_pin.robot.model.RobotModel`.
+        correspondence: the Stage I :class:`~umr_pin.correspondence.correspondence.Correspondence`
+            (read: bindings, segments, T-pose points/normals, heights, scale, key).
+        settings: :class:`~umr_pin.retarget.settings.RetargetSettings`.
+        collision_set: a prebuilt :class:`~umr_pin.robot.collision.CollisionSet` (built here when
+            floor or self-collision is on and none is given).
+    """
+
+    def __init__(self, robot, correspondence, settings: RetargetSettings | None = None,
+                 collision_set=None) -> None:
+        corr = correspondence
+        settings = settings or RetargetSettings()
+        if hasattr(corr, "check_robot"):
+            corr.check_robot(robot)
+        self.robot, self.corr, self.settings = robot, corr, settings
+        self.model = robot.model
+        model = self.model
+        st = settings
+        self.selection: Selection = select_points(corr, seed=st.selection.seed,
+                                                  uniform_points=st.selection.uniform_points)
+        sel = self.selection.index
+        jid = np.asarray(corr.robot_joint_ids, dtype=np.int64)
+        lp, ln = np.asarray(corr.robot_local_points, float), np.asarray(corr.robot_local_normals, float)
+        self.points = BoundPoints(jid[sel], lp[sel], ln[sel])
+        self.points.check_model(model)
+        self.all_points = BoundPoints(jid, lp, ln)
+        lo, hi = np.full(model.nq, -np.inf), np.full(model.nq, np.inf)
+        lo[ROOT_NQ:], hi[ROOT_NQ:] = robot.lower, robot.upper
+        self.limits = JointLimits(lo, hi)
+        self._idx_p = np.flatnonzero(self.selection.point_cost > 0)
+        self._idx_n = np.flatnonzero(self.selection.normal_cost > 0)
+        contacts = st.contacts
+        self.mapper = SelfContactMapper(self.selection.segments, contacts)
+        sm = st.smoothness
+        self.dof_w = dof_weights(model, 1.0, sm.root_translation, sm.root_rotation)
+        self.collision_set = None
+        self.constraints = self._constraints(collision_set)
+        # robot-side pelvis: hips points of the correspondence (all points when unsegmented)
+        seg = np.asarray(corr.segments, dtype=np.int64)
+        hips = seg == INDEX["hips"]
+        mask = hips if hips.any() else np.ones(len(seg), dtype=bool)
+        self._tpose = self.limits.clamp(model, np.asarray(corr.robot_tpose, dtype=float))
+        self._robot_pelvis_offset = np.asarray(corr.robot_points, float)[mask].mean(axis=0) - self._tpose[:3]
+        self._stream: tuple[TargetMap, _PassState] | None = None
+        self._vdata = model.createData()  # workspace of violations()
+
+    # --------------------------------------------------------------------------------- building
+    def _constraints(self, collision_set) -> list:
+        c = self.settings.constraints
+        out: list = []
+        if c.floor_points:
+            out.append(FloorPoints(self.all_points, c.z_floor, c.floor_band, c.floor_max_rows))
+        if c.floor_collision or c.self_collision:
+            from umr_pin.retarget.collision import CollisionSetDistances
+            from umr_pin.robot.collision import CollisionSet
+
+            cs = collision_set if collision_set is not None else CollisionSet(self.robot)
+            self.collision_set = cs
+            dist = CollisionSetDistances(cs, c.z_floor)
+            if c.floor_collision:
+                out.append(FloorCollision(dist, c.floor_margin, c.collision_threshold, c.collision_max_rows))
+            if c.self_collision:
+                out.append(SelfCollision(dist, c.self_margin, c.collision_threshold, c.collision_max_rows))
+        return out
+
+    def target_map(self, motion) -> TargetMap:
+        """The :class:`TargetMap` of the selected points on ``motion``'s template."""
+        t = self.settings.targets
+        return TargetMap.from_correspondence(self.corr, motion.faces, motion.template, self.selection.index,
+                                             t.normal_mode, t.scale_about)
+
+    def initial_q(self, pelvis: np.ndarray, left: np.ndarray) -> np.ndarray:
+        """First-frame start: T-pose joints, yaw-only heading from ``left`` (3,), hips on ``pelvis`` (3,)."""
+        lft = np.array(left, dtype=float)
+        lft[2] = 0.0
+        n = np.linalg.norm(lft)
+        lft = lft / n if n > 1e-9 else np.array([0.0, 1.0, 0.0])
+        fwd = np.cross(lft, UP)
+        R_yaw = np.column_stack([fwd, lft, UP])
+        q = self._tpose.copy()
+        R0 = pin.Quaternion(q[3:7]).toRotationMatrix()
+        q[3:7] = pin.Quaternion(R_yaw @ R0).coeffs()
+        q[:3] = np.asarray(pelvis, dtype=float) - R_yaw @ self._robot_pelvis_offset
+        return q
+
+    # ------------------------------------------------------------------------------------ frames
+    def _frame(self, state: _PassState, tg: FrameTargets, t: int) -> FrameResult:
+        """Solve one frame (index ``t`` inside the chunk targets ``tg``)."""
+        st, pts = self.settings, self.points
+        c = st.contacts
+        target_p, target_n = tg.points[t], tg.normals[t]
+        first = state.q_prev is None
+        q_init = self.initial_q(tg.pelvis[t], tg.left[t]) if first else state.q_prev
+        blocks: list = []
+        if len(self._idx_p):
+            blocks.append(PointTracking(pts, self._idx_p, target_p[self._idx_p], self.selection.point_cost[self._idx_p]))
+        if len(self._idx_n):
+            blocks.append(NormalTracking(pts, self._idx_n, target_n[self._idx_n],
+                                         self.selection.normal_cost[self._idx_n]))
+        gm = ground_map(target_p[:, 2], float(tg.lowest[t]), c, st.constraints.z_floor)
+        if len(gm.index) and c.ground_cost > 0:
+            blocks.append(GroundContact(pts, gm.index, gm.heights, gm.strength ** 2, c.ground_cost))
+        if c.anchors and not first:
+            kin0 = state.solver.kinematics(q_init, pts)
+            anchor = state.anchors.update(gm.anchor_index, kin0.positions[gm.anchor_index])
+            if len(gm.anchor_index) and c.anchor_cost > 0:
+                blocks.append(GroundAnchors(pts, gm.anchor_index, anchor, gm.anchor_strength ** 2, c.anchor_cost))
+        if self.mapper.enabled and c.self_cost > 0:
+            sc = self.mapper(target_p)
+            if len(sc):
+                blocks.append(SelfContactPairs(pts, sc.pairs, sc.distances, sc.weights, sc.directions,
+                                               c.self_cost, c.touch_eps))
+        sm = st.smoothness
+        if not first and sm.velocity_cost > 0:
+            blocks.append(VelocitySmoothness(state.q_prev, self.dof_w, sm.velocity_cost))
+        if state.q_prev2 is not None and sm.acceleration_cost > 0:
+            blocks.append(AccelerationSmoothness(state.q_prev, self.dof_w, sm.acceleration_cost,
+                                                 q_prev2=state.q_prev2))
+        res = state.solver.solve(q_init, blocks, self.constraints, points=pts, first=first)
+        if first and c.anchors:  # seed the anchors at the solved pose, not at the rough start
+            kin = state.solver.kinematics(res.q, pts)
+            state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index])
+        state.q_prev2, state.q_prev = state.q_prev, res.q
+        return res
+
+    def _pass(self, motion, tmap: TargetMap, ids: np.ndarray, reverse: bool, progress: bool) -> PassResult:
+        T = len(ids)
+        order = np.arange(T)[::-1] if reverse else np.arange(T)
+        Q = np.empty((T, self.model.nq))
+        cost, flags = np.empty(T), np.zeros(T, dtype=np.int64)
+        state = _PassState(self)
+        cs = self.settings.targets.chunk_size
+        t0, done = time.perf_counter(), 0
+        for s in range(0, T, cs):
+            rows = order[s:s + cs]
+            tg = tmap.chunk(motion.vertices(ids[rows]))
+            for k, row in enumerate(rows.tolist()):
+                r = self._frame(state, tg, k)
+                Q[row], cost[row], flags[row] = r.q, r.cost, r.flags
+            done += len(rows)
+            if progress:
+                el = time.perf_counter() - t0
+                log.info("%s pass: %d/%d frames (%.0f fps)", "backward" if reverse else "forward", done, T,
+                         done / max(el, 1e-9))
+        return PassResult(Q, cost, flags)
+
+    # --------------------------------------------------------------------------- post-processing
+    def violations(self, q: np.ndarray) -> float:
+        """Largest hard-row violation (m) at ``q``: floor (points, objects) and self-collision."""
+        cst = self.settings.constraints
+        worst = 0.0
+        data = self._vdata
+        if cst.floor_points:
+            pin.forwardKinematics(self.model, data, q)
+            z = self.all_points.positions(data)[:, 2]
+            worst = max(worst, cst.z_floor - float(z.min()))
+        cs = self.collision_set
+        if cs is not None:
+            cs.update(q)
+            if cst.floor_collision:
+                f = cs.floor_distances(q, floor_z=cst.z_floor, update=False)
+                worst = max(worst, cst.floor_margin - float(f.phi.min()))
+            if cst.self_collision:
+                sd = cs.self_distances(q, threshold=0.0, update=False)
+                if len(sd.phi):
+                    worst = max(worst, cst.self_margin - float(sd.phi.min()))
+        return worst
+
+    def project(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Re-solve the frames of ``qpos`` (T, nq) that violate the hard rows; returns (qpos, mask)."""
+        pp = self.settings.postprocess
+        out = np.array(qpos, dtype=float, copy=True)
+        mask = np.zeros(len(out), dtype=bool)
+        solver = FrameSolver(self.model, self.limits, self.settings.solver)
+        for t in range(len(out)):
+            if self.violations(out[t]) <= pp.project_tol:
+                continue
+            mask[t] = True
+            keep = VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)
+            res = solver.solve(out[t], [keep], self.constraints, points=self.points, iters=pp.project_iters)
+            out[t] = res.q
+        if mask.any():
+            log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
+        return out, mask
+
+    # -------------------------------------------------------------------------------------- API
+    def run(self, motion, frames: np.ndarray | None = None, progress: bool = True) -> RetargetResult:
+        """Retarget ``motion`` (a SurfaceMotion) over ``frames`` (default all) -> RetargetResult."""
+        ids = np.arange(motion.n_frames) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
+        if len(ids) == 0:
+            raise InputError("Retargeter.run: frames is empty; expected at least one frame id")
+        tmap = self.target_map(motion)
+        tmap.set_centre(motion.vertices(ids[:1])[0])
+        st = self.settings
+        fwd = self._pass(motion, tmap, ids, False, progress)
+        extras: dict[str, np.ndarray] = {}
+        if st.mode == "bidirectional":
+            bwd = self._pass(motion, tmap, ids, True, progress)
+            dp = merge_bidirectional(self.model, fwd.qpos, bwd.qpos, fwd.cost, bwd.cost, st.dp)
+            Q = dp.qpos
+            cost = np.where(dp.choice == 0, fwd.cost, bwd.cost)
+            flags = np.where(dp.choice == 0, fwd.flags, bwd.flags)
+            extras["choice"] = dp.choice.astype(np.int64)
+            log.info("bidirectional: %d frames from the backward pass, %d switches; mean cost fwd %.3g bwd %.3g "
+                     "merged %.3g", int(dp.choice.sum()), dp.switches, fwd.cost.mean(), bwd.cost.mean(), cost.mean())
+        else:
+            Q, cost, flags = fwd.qpos, fwd.cost, fwd.flags
+        if st.postprocess.filter and len(Q) > 3:
+            Q = filter_trajectory(self.model, Q, st.filter, self.limits)
+        if st.postprocess.project:
+            Q, projected = self.project(Q)
+            extras["projected"] = projected
+        Q = self.limits.clamp(self.model, Q)
+        prov = getattr(motion, "provenance", {}) or {}
+        return RetargetResult(
+            qpos=Q, joint_names=tuple(self.robot.joint_names), fps=float(motion.fps), robot_id=str(self.robot.id),
+            frame_ids=ids, robot_description=str(getattr(self.robot.spec, "description", "")),
+            robot_hash=str(self.robot.description_hash), source_path=str(prov.get("path", "")),
+            source_format=str(prov.get("format", "")), source_hash=str(prov.get("hash", "")),
+            correspondence_hash=str(self.corr.key), scale=float(self.corr.scale), settings_json=st.to_json(),
+            frame_cost=np.asarray(cost, dtype=float), frame_flags=np.asarray(flags, dtype=np.int64), extras=extras)
+
+    # -------------------------------------------------------------------------------- streaming
+    def begin(self, template: np.ndarray, faces: np.ndarray) -> None:
+        """Start a real-time stream on a source with ``template`` (V, 3) and ``faces`` (F, 3)."""
+        t = self.settings.targets
+        tmap = TargetMap.from_correspondence(self.corr, faces, template, self.selection.index,
+                                             t.normal_mode, t.scale_about)
+        self._stream = (tmap, _PassState(self))
+
+    def step(self, frame_vertices: np.ndarray) -> np.ndarray:
+        """Solve the next streamed frame (posed vertices (V, 3)) sequentially; returns q (nq,).
+
+        Call :meth:`begin` first.  No filter and no bidirectional pass (they need the future).
+        """
+        if self._stream is None:
+            raise InputError("Retargeter.step: call begin(template, faces) before streaming frames")
+        tmap, state = self._stream
+        tg = tmap.chunk(np.asarray(frame_vertices, dtype=float)[None])
+        return self._frame(state, tg, 0).q.copy()

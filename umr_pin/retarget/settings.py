@@ -1,0 +1,289 @@
+"""``RetargetSettings``: every Stage II setting in one frozen tree, read from TOML, written as JSON.
+
+Layout (TOML tables = nested dataclasses; every key optional, unknown keys are a ConfigError)::
+
+    mode = "sequential"            # or "bidirectional"
+    [targets]     TargetSettings      (scale centre, normal mode, chunk size)
+    [selection]   SelectionSettings   (seed, uniform-mode point count)
+    [contacts]    ContactSettings     (ground contact / anchors / self-contact maps and costs)
+    [smoothness]  SmoothnessSettings  (velocity / acceleration costs, root weights)
+    [constraints] ConstraintSettings  (floor points, floor collision, self-collision)
+    [solver]      SolverSettings      (iterations; [solver.qp] QPSettings)
+    [dp]          DPSettings          (bidirectional Viterbi)
+    [filter]      FilterSettings      (trajectory filter; ``enabled`` lives in [postprocess])
+    [postprocess] PostprocessSettings (filter on/off, final projection)
+
+Costs are quadratic weights: every residual row is scaled by sqrt(cost) (architecture "Weights").
+Defaults are the reference's (``umr-reference.md`` section 2) unless a docstring says otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from umr_pin.errors import ConfigError
+from umr_pin.retarget.dp import DPSettings
+from umr_pin.retarget.filter import FilterSettings
+from umr_pin.retarget.qp import QPSettings
+from umr_pin.retarget.step import SolverSettings
+
+MODES = ("sequential", "bidirectional")
+
+
+@dataclass(frozen=True)
+class TargetSettings:
+    """How human points become robot-sized targets.
+
+    Attributes:
+        scale_about: ``"floor_under_pelvis"`` (default; scale about the floor point under the
+            source pelvis at the first frame, so the floor stays at z = 0 and the clip starts where
+            the source starts) or ``"origin"`` (the reference: about the world origin).
+        normal_mode: ``"tpose_offset"`` (reference: the robot's own T-pose normal rotated with the
+            human triangle's frame) or ``"direct"`` (the human triangle normal).
+        chunk_size: frames of posed vertices held at once (memory bound: chunk x V x 3 floats).
+    """
+
+    scale_about: str = "floor_under_pelvis"
+    normal_mode: str = "tpose_offset"
+    chunk_size: int = 128
+
+    def __post_init__(self) -> None:
+        if self.scale_about not in ("floor_under_pelvis", "origin"):
+            raise ConfigError(f"targets.scale_about must be 'floor_under_pelvis' or 'origin', got {self.scale_about!r}")
+        if self.normal_mode not in ("tpose_offset", "direct"):
+            raise ConfigError(f"targets.normal_mode must be 'tpose_offset' or 'direct', got {self.normal_mode!r}")
+        if self.chunk_size < 1:
+            raise ConfigError(f"targets.chunk_size must be >= 1, got {self.chunk_size}")
+
+
+@dataclass(frozen=True)
+class SelectionSettings:
+    """The selected set I.
+
+    Attributes:
+        seed: seed of the per-segment uniform draws (reference 0) and of the FPS start.
+        uniform_points: |I| of the uniform mode for unsegmented sources (reference 456).
+    """
+
+    seed: int = 0
+    uniform_points: int = 456
+
+    def __post_init__(self) -> None:
+        if self.uniform_points < 1:
+            raise ConfigError(f"selection.uniform_points must be >= 1, got {self.uniform_points}")
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """Contact maps from the source (robot-scaled metres) and their costs.
+
+    Attributes:
+        tau: contact distance tau_c (m), ground and self.
+        snap: heights below it snap to 0 (m).
+        max_ground: at most this many ground-contact (and anchor) points.
+        strength_floor: lower clip of the contact strength clip((tau - h_rel)/tau, floor, 1).
+        ground_cost: cost of a contact height row, times strength^2 (reference row scale 10 s).
+        anchors: enable the no-slip anchors.
+        anchor_cost: cost of an anchor row, times strength^2 (reference row scale 5 s).
+        self_contact: enable self-contact pairs (forced off for unsegmented sources).
+        self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
+        self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
+        self_cost: cost of a pair row, times the pair weight (reference 500).
+        touch_eps: source distance (m) under which a pair is two-sided (pulled into contact).
+    """
+
+    tau: float = 0.1
+    snap: float = 0.005
+    max_ground: int = 128
+    strength_floor: float = 0.05
+    ground_cost: float = 100.0
+    anchors: bool = True
+    anchor_cost: float = 25.0
+    self_contact: bool = True
+    self_topk: int = 256
+    self_rank_min: float = 0.1
+    self_cost: float = 500.0
+    touch_eps: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("tau", "ground_cost", "anchor_cost", "self_cost"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"contacts.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.tau > 0:
+            raise ConfigError(f"contacts.tau must be > 0, got {self.tau}")
+
+
+@dataclass(frozen=True)
+class SmoothnessSettings:
+    """Temporal smoothness over joints AND root (the reference regularises joints only).
+
+    Attributes:
+        velocity_cost, acceleration_cost: reference 1.0 and 0.5.
+        root_translation, root_rotation: per-DoF weight of the root (m, rad) relative to joints.
+    """
+
+    velocity_cost: float = 1.0
+    acceleration_cost: float = 0.5
+    root_translation: float = 1.0
+    root_rotation: float = 1.0
+
+
+@dataclass(frozen=True)
+class ConstraintSettings:
+    """Hard rows of the step QP.
+
+    Attributes:
+        z_floor: floor height (m).
+        floor_points: lowest bound surface points stay above the floor (all correspondence points).
+        floor_band, floor_max_rows: candidates below z_floor + band, at most this many.
+        floor_collision: CollisionSet objects stay above the floor.
+        floor_margin: clearance of the collision objects (m).
+        self_collision: non-adjacent CollisionSet pairs keep apart.
+        self_margin: signed-distance margin (m; reference -0.001).
+        collision_threshold: candidate distance of collision rows (m).
+        collision_max_rows: at most this many rows per collision block.
+    """
+
+    z_floor: float = 0.0
+    floor_points: bool = True
+    floor_band: float = 0.05
+    floor_max_rows: int = 128
+    floor_collision: bool = True
+    floor_margin: float = 0.0
+    self_collision: bool = True
+    self_margin: float = -0.001
+    collision_threshold: float = 0.1
+    collision_max_rows: int = 64
+
+
+@dataclass(frozen=True)
+class PostprocessSettings:
+    """After the passes.
+
+    Attributes:
+        filter: run the LQR trajectory filter (:mod:`umr_pin.retarget.filter`).
+        project: re-solve the frames the filter pushed through the floor / into self-collision
+            (a minimum-change projection under the hard rows).
+        project_tol: violation (m) that triggers the re-solve of a frame.
+        project_iters: Gauss-Newton iterations of one re-solve.
+    """
+
+    filter: bool = True
+    project: bool = True
+    project_tol: float = 5e-4
+    project_iters: int = 3
+
+
+def _default_solver() -> SolverSettings:
+    # 1-3 steps per later frame with early stop (the reference takes exactly one)
+    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-3, qp=QPSettings())
+
+
+@dataclass(frozen=True)
+class RetargetSettings:
+    """Every Stage II setting (see the module docstring for the layout)."""
+
+    mode: str = "sequential"
+    targets: TargetSettings = field(default_factory=TargetSettings)
+    selection: SelectionSettings = field(default_factory=SelectionSettings)
+    contacts: ContactSettings = field(default_factory=ContactSettings)
+    smoothness: SmoothnessSettings = field(default_factory=SmoothnessSettings)
+    constraints: ConstraintSettings = field(default_factory=ConstraintSettings)
+    solver: SolverSettings = field(default_factory=_default_solver)
+    dp: DPSettings = field(default_factory=DPSettings)
+    filter: FilterSettings = field(default_factory=FilterSettings)
+    postprocess: PostprocessSettings = field(default_factory=PostprocessSettings)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"mode must be one of {MODES}, got {self.mode!r}")
+
+    # ------------------------------------------------------------------------------------------ io
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "settings") -> RetargetSettings:
+        """Build from nested dicts (TOML tables); unknown keys and wrong types raise ConfigError."""
+        return _build(cls, data, source, "")
+
+    @classmethod
+    def from_toml(cls, path: str | os.PathLike) -> RetargetSettings:
+        """Read a TOML file (see the module docstring); a missing file or bad key is a ConfigError."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"{p}: settings file not found; expected a TOML file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+        return cls.from_dict(data, str(p))
+
+    def to_dict(self) -> dict:
+        return _to_plain(self)
+
+    def to_json(self) -> str:
+        """Every setting as JSON (sorted keys; ``inf`` written as the string ``"inf"``)."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+def _to_plain(obj):
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, float) and obj in (float("inf"), float("-inf")):
+        return "inf" if obj > 0 else "-inf"
+    return obj
+
+
+def _build(cls, data, source: str, prefix: str):
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: [{prefix.rstrip('.')}] must be a table")
+    hints = typing.get_type_hints(cls)
+    names = {f.name: f for f in dataclasses.fields(cls) if not f.name.startswith("_")}
+    kwargs = {}
+    for key, value in data.items():
+        if key not in names:
+            raise ConfigError(f"{source}: unknown key '{prefix}{key}'; expected one of {sorted(names)}")
+        tp = hints[key]
+        if dataclasses.is_dataclass(tp):
+            kwargs[key] = _build(tp, value, source, f"{prefix}{key}.")
+            continue
+        kwargs[key] = _coerce(value, tp, source, prefix + key)
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: invalid [{prefix.rstrip('.') or 'root'}] settings ({exc})") from None
+
+
+def _coerce(value, tp, source: str, key: str):
+    if value == "inf":
+        value = float("inf")
+    origin = typing.get_origin(tp)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{source}: '{key}' must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{source}: '{key}' must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{source}: '{key}' must be a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{source}: '{key}' must be a string, got {value!r}")
+        return value
+    if origin is typing.Union or str(tp).startswith("numpy") or "ndarray" in str(tp):
+        import numpy as np  # optional arrays (DPSettings.dof_weights)
+
+        return None if value is None else np.asarray(value, dtype=float)
+    return value
