@@ -1,5 +1,8 @@
 """The robot's geometry reduced to what the metrics need: convex-hull vertices per geometry object.
 
+The meshes are the ones :func:`umr_pin.robot.surface.link_geometry` picks for each link (visual,
+else collision, else skeleton capsules), in the frame of the link's joint.
+
 For any direction ``d`` the extreme point of a point set along ``d`` is a vertex of its convex hull,
 so the lowest point of a mesh at any pose,
 
@@ -7,8 +10,7 @@ so the lowest point of a mesh at any pose,
 
 is *exact* on the hull vertices (``M_j`` is the placement of the geometry's parent joint).  The G1's
 visual meshes hold ~870k vertices; their hulls a few thousand, so floor and foot metrics are exact
-and cheap.  The hulls come from ``scipy.spatial.ConvexHull`` (qhull) on the mesh vertices already
-expressed in the parent joint's frame (:func:`umr_pin.robot.meshes.geometry_mesh`).
+and cheap.  The hulls come from ``scipy.spatial.ConvexHull`` (qhull) on the mesh vertices.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import ConvexHull, QhullError
 
-from umr_pin.robot.meshes import geometry_mesh
+from umr_pin.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -96,33 +98,36 @@ def _hull_vertices(v: np.ndarray) -> np.ndarray:
         return v
 
 
+def robot_parts(robot) -> dict[int, list]:
+    """Per joint id, the meshes (joint frame) that stand for its link.
+
+    The choice of :func:`umr_pin.robot.surface.link_geometry` (visual, else collision, else skeleton
+    capsules for geometry-poor robots), measured in the neutral configuration.
+    """
+    geo = getattr(robot, "link_geometry", None)  # RobotModel caches it (one choice for every user)
+    if geo is None:
+        from umr_pin.robot.surface import link_geometry
+
+        geo = link_geometry(robot, robot.neutral())
+    return geo.parts(("visual", "collision"))
+
+
 def hull_points(robot) -> HullPoints:
-    """Hull vertices of the robot's visual geometry (else its collision geometry; else joint origins).
+    """Hull vertices of the meshes standing for each link (:func:`robot_parts`), in joint frames.
 
     Args:
         robot: a :class:`umr_pin.robot.model.RobotModel`.
     """
-    model = robot.model
     local, joint, link = [], [], []
     names: list[str] = []
-    for gm in (robot.visual_model, robot.collision_model):
-        for g in gm.geometryObjects:
-            mesh = geometry_mesh(g)
-            if mesh is None:
-                continue
-            v = _hull_vertices(np.unique(np.asarray(mesh.vertices, dtype=float), axis=0))
-            frame = model.frames[g.parentFrame] if g.parentFrame < len(model.frames) else None
-            name = frame.name if frame is not None else model.names[g.parentJoint]
-            if name not in names:
-                names.append(name)
+    for jid, parts in sorted(robot_parts(robot).items()):
+        for part in parts:
+            v = _hull_vertices(np.unique(np.asarray(part.mesh.vertices, dtype=float), axis=0))
+            if part.link_name not in names:
+                names.append(part.link_name)
             local.append(v)
-            joint.append(np.full(len(v), g.parentJoint, dtype=np.int64))
-            link.append(np.full(len(v), names.index(name), dtype=np.int64))
-        if local:
-            break
+            joint.append(np.full(len(v), jid, dtype=np.int64))
+            link.append(np.full(len(v), names.index(part.link_name), dtype=np.int64))
     if not local:
-        log.warning("%s has no geometry; joint origins stand in for it", robot.id)
-        ids = np.arange(1, model.njoints)
-        return HullPoints(np.zeros((len(ids), 3)), ids, np.arange(len(ids)),
-                          tuple(model.names[int(j)] for j in ids))
+        raise InputError(f"{robot.spec.description}: the robot has no geometry and no skeleton to stand for it")
     return HullPoints(np.concatenate(local), np.concatenate(joint), np.concatenate(link), tuple(names))

@@ -25,7 +25,6 @@ import pinocchio as pin
 from scipy.spatial import ConvexHull, QhullError
 
 from umr_pin.io.atomic import write_with
-from umr_pin.robot.meshes import geometry_mesh
 from umr_pin.viz.plots import figure, save_figure
 
 ROBOT_COLOR = np.array([0.62, 0.68, 0.78])
@@ -68,15 +67,15 @@ class RobotRenderMesh:
 
 
 def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> RobotRenderMesh:
-    """Hulls of at most ``points_per_geometry`` hull vertices per geometry object (visual, else collision)."""
+    """Hulls of at most ``points_per_geometry`` hull vertices per mesh standing for a link
+    (:func:`umr_pin.evaluate.geometry.robot_parts`: visual, else collision, else skeleton capsules)."""
+    from umr_pin.evaluate.geometry import robot_parts
+
     rng = np.random.default_rng(seed)
     local, faces, joint, offset = [], [], [], 0
-    for gm in (robot.visual_model, robot.collision_model):
-        for g in gm.geometryObjects:
-            mesh = geometry_mesh(g)
-            if mesh is None:
-                continue
-            v = np.unique(np.asarray(mesh.vertices, dtype=float), axis=0)
+    for jid, parts in sorted(robot_parts(robot).items()):
+        for part in parts:
+            v = np.unique(np.asarray(part.mesh.vertices, dtype=float), axis=0)
             try:
                 v = v[ConvexHull(v).vertices]
                 if len(v) > points_per_geometry:
@@ -86,10 +85,8 @@ def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> Ro
                 continue
             local.append(v)
             faces.append(hull.simplices + offset)
-            joint.append(np.full(len(v), g.parentJoint, dtype=np.int64))
+            joint.append(np.full(len(v), jid, dtype=np.int64))
             offset += len(v)
-        if local:
-            break
     if not local:
         return RobotRenderMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64))
     return RobotRenderMesh(np.concatenate(local), np.concatenate(faces), np.concatenate(joint))
