@@ -1,7 +1,8 @@
 """Floor penetration from the exact lowest point of the robot's geometry.
 
-Per frame t the lowest point is ``z_t = min_p z_p(q_t)`` over the hull vertices of the visual
-geometry (:mod:`.geometry`, exact for the meshes), the penetration depth ``d_t = max(0, z_floor -
+Per frame t the lowest point is ``z_t = min_p z_p(q_t)`` over the hull vertices of the meshes that
+stand for the links (:mod:`.geometry`: visual, else collision, else skeleton capsules; exact for
+those meshes), the penetration depth ``d_t = max(0, z_floor -
 z_t)`` (metres).  A frame penetrates when ``d_t > tol``.  Reported: the largest depth, the mean
 depth over penetrating frames, the share of penetrating frames, and the median height of the lowest
 point over the frames that do not penetrate (how much the robot hovers).
@@ -31,5 +32,5 @@ def floor_penetration(lowest: np.ndarray, z_floor: float = 0.0, tol: float = 1e-
         "worst_frame": int(np.argmax(depth)),
         "median_clearance": float(np.median(above)) if above.size else float("nan"),
         "tolerance": float(tol),
-        "method": "exact lowest vertex of the visual meshes (convex-hull vertices)",
+        "method": "exact lowest vertex of the link meshes (visual, else collision; via convex-hull vertices)",
     }
