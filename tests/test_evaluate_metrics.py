@@ -226,6 +226,19 @@ def test_source_contacts_the_robot_keeps_give_recall_and_precision(g1, evaluator
     assert root["final"] == pytest.approx(0.1 * (T - 1) / FPS * root["scale"], rel=1e-9)
 
 
+def test_time_mapping_to_source_frames():
+    from umr_pin.evaluate.source_contacts import source_frames
+
+    src = _box_source(np.zeros((9, 2)), fps=120.0)  # 9 frames at 120 fps
+    np.testing.assert_array_equal(source_frames(3, 30.0, src), [0, 4, 8])
+    np.testing.assert_array_equal(source_frames(3, 30.0, src, np.array([1, 2, 3])), [1, 2, 3])
+    assert source_frames(4, 40.0, src)[-1] == 8  # frame 3 at 40 fps is source frame 9: one past, clamped
+    with pytest.raises(InputError, match="source frames"):
+        source_frames(5, 30.0, src)  # 16 is far past the end
+    with pytest.raises(InputError, match="source frames"):
+        source_frames(2, 30.0, src, np.array([0, 20]))
+
+
 def test_root_path_turned_by_90_degrees_is_aligned_by_the_yaw():
     from umr_pin.evaluate.source_contacts import root_path_deviation
 

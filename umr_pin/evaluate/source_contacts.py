@@ -36,6 +36,9 @@ def source_frames(n_robot: int, fps_robot: float, source, frame_ids: np.ndarray 
         ids = np.asarray(frame_ids, dtype=np.int64)
     else:
         ids = np.rint(np.arange(n_robot) * source.fps / fps_robot).astype(np.int64)
+        over = ids >= source.n_frames
+        if over.any() and ids.max() - (source.n_frames - 1) <= max(1.0, source.fps / fps_robot):
+            ids[over] = source.n_frames - 1  # the last robot frame rounds past the source's end
     if ids.min() < 0 or ids.max() >= source.n_frames:
         raise InputError(f"the trajectory refers to source frames {ids.min()}..{ids.max()} but the source has "
                          f"{source.n_frames}; expected the source the trajectory was made from")
