@@ -111,7 +111,10 @@ def test_foot_dragged_at_5cm_per_s_reads_5cm_per_s(g1, evaluator):
     q = _standing(g1)
     qs = np.repeat(q[None], 31, axis=0)
     qs[:, 0] += 0.05 * np.arange(31) / FPS
-    slide = evaluator.evaluate(_traj(g1, qs)).metrics["foot_sliding"]
+    metrics = evaluator.evaluate(_traj(g1, qs)).metrics
+    slide = metrics["foot_sliding"]
+    assert metrics["root_smoothness"]["speed"]["max"] == pytest.approx(0.05, abs=1e-9)
+    assert metrics["root_smoothness"]["acceleration"]["max"] == pytest.approx(0.0, abs=1e-9)
     assert slide["mean"] == pytest.approx(0.05, abs=1e-9)
     assert slide["max"] == pytest.approx(0.05, abs=1e-9)
     assert slide["feet"]["left"]["contact_share"] == 1.0

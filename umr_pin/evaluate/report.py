@@ -11,6 +11,7 @@ joint_limits      count and worst violation (rad/m) against the robot's limits, 
                   the description's intersected with the registry's overrides;
                   ``joint_limits_description``: against the description file alone
 smoothness        joint velocity / acceleration / jerk p95 and max                    :mod:`.smoothness`
+root_smoothness   root speed / acceleration / jerk p95 and max (m/s ...)              :mod:`.smoothness`
 foot_sliding      horizontal speed of the feet's lowest points in contact (m/s)       :mod:`.feet`
 contacts          source ground-contact recall / precision (with a source)            :mod:`.source_contacts`
 root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
@@ -36,7 +37,7 @@ from umr_pin.evaluate.floor import floor_penetration
 from umr_pin.evaluate.geometry import hull_points, joint_placements
 from umr_pin.evaluate.limits import limit_violations
 from umr_pin.evaluate.self_collision import build_self_checker, self_penetration
-from umr_pin.evaluate.smoothness import joint_smoothness, speed_series
+from umr_pin.evaluate.smoothness import joint_smoothness, root_smoothness, speed_series
 from umr_pin.io.atomic import write_text
 
 log = logging.getLogger(__name__)
@@ -195,6 +196,7 @@ class RobotEvaluator:
                 qs[:, 7:], *description_limits(robot), robot.joint_names, s.limit_tol),
                 "limit_violation_description", series),
             "smoothness": joint_smoothness(qs[:, 7:], traj.fps, robot.joint_names),
+            "root_smoothness": root_smoothness(qs[:, :3], traj.fps),
         }
         series["max_joint_speed"] = speed_series(qs[:, 7:], traj.fps)
         tracks = self.foot_tracks(qs, traj.fps, (R, o))

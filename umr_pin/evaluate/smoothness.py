@@ -6,7 +6,8 @@ With frame period ``dt = 1 / fps`` and joints ``q`` (T, n)::
 
 (rad/s, rad/s^2, rad/s^3).  Reported per quantity: the 95th percentile and the maximum of ``|.|``
 over every frame and joint, and the joint holding the maximum.  Clips too short for a difference
-report zeros.
+report zeros.  The root position gets the same statistics on the norms of its differences
+(:func:`root_smoothness`, m/s, m/s^2, m/s^3).
 """
 
 from __future__ import annotations
@@ -33,6 +34,16 @@ def joint_smoothness(joints: np.ndarray, fps: float, joint_names: Sequence[str])
             continue
         _, j = np.unravel_index(int(np.argmax(d)), d.shape)
         out[name] = {"p95": float(np.percentile(d, 95)), "max": float(d.max()), "max_joint": str(joint_names[j])}
+    return out
+
+
+def root_smoothness(root_pos: np.ndarray, fps: float) -> dict:
+    """{speed, acceleration, jerk: {p95, max}} of the root position (T, 3): norms of the finite
+    differences (m/s, m/s^2, m/s^3)."""
+    out = {}
+    for name, order in (("speed", 1), ("acceleration", 2), ("jerk", 3)):
+        d = np.linalg.norm(derivative(root_pos, fps, order), axis=1)
+        out[name] = {"p95": float(np.percentile(d, 95)) if d.size else 0.0, "max": float(d.max()) if d.size else 0.0}
     return out
 
 
