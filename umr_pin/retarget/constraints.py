@@ -119,7 +119,15 @@ class JointLimits:
         return cls(lo, hi)
 
     def _scalar(self, model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
-        """(idx_q, idx_v) of the limited scalar joints."""
+        """(idx_q, idx_v) of the limited scalar joints (computed once per model: the joint loop
+        cost 0.4 ms per call, twice per Gauss-Newton iteration)."""
+        cache = self.__dict__.setdefault("_scalar_cache", {})
+        key = (id(model), model.nq, model.njoints)
+        if key not in cache:
+            cache[key] = self._scalar_uncached(model)
+        return cache[key]
+
+    def _scalar_uncached(self, model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
         iq, iv = [], []
         for j in range(1, model.njoints):
             jm = model.joints[j]

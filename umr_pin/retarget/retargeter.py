@@ -48,6 +48,7 @@ from umr_pin.conventions import ROOT_NQ, UP
 from umr_pin.errors import InputError
 from umr_pin.io.result import RetargetResult
 from umr_pin.retarget.constraints import (
+    ConstraintRows,
     FloorCollision,
     FloorPoints,
     JointLimits,
@@ -99,6 +100,34 @@ class _PassState:
         self.q_prev2: np.ndarray | None = None
 
 
+class _OncePerFrame:
+    """A constraint block linearised once per frame, at the warm start q_0 of the frame.
+
+    Later iterations of the same frame reuse the rows, shifted to the current iterate q:
+    with delta = q_0^{-1} q (``pin.difference``), A dq >= lower becomes A dq >= lower - A delta
+    (first order in delta; the tangents at q_0 and q differ by O(|delta|^2)).  The geometry queries
+    (coal distances, the lowest of all surface points) are the most expensive part of an
+    iteration, and a warm-started frame moves by millimetres; first frames of a pass (15
+    iterations from a rough start) and the final projection use the plain blocks.
+    """
+
+    def __init__(self, block) -> None:
+        self.block = block
+        self._at: tuple[np.ndarray, ConstraintRows] | None = None
+
+    def reset(self) -> None:
+        self._at = None
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray, kin=None) -> ConstraintRows:
+        if self._at is None:
+            r = self.block.rows(model, data, q, kin)
+            self._at = (np.array(q, dtype=float, copy=True), r)
+            return r
+        q0, r = self._at
+        shift = r.A @ pin.difference(model, q0, q)
+        return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids)
+
+
 class Retargeter:
     """Correspondence-guided retargeting of surface motions onto one robot.
 
@@ -140,6 +169,7 @@ class Retargeter:
         self.dof_w = dof_weights(model, 1.0, sm.root_translation, sm.root_rotation)
         self.collision_set = None
         self.constraints = self._constraints(collision_set)
+        self._cached_constraints = [_OncePerFrame(c) for c in self.constraints]
         # robot-side pelvis: hips points of the correspondence (all points when unsegmented)
         seg = np.asarray(corr.segments, dtype=np.int64)
         hips = seg == INDEX["hips"]
@@ -221,7 +251,13 @@ class Retargeter:
         if state.q_prev2 is not None and sm.acceleration_cost > 0:
             blocks.append(AccelerationSmoothness(state.q_prev, self.dof_w, sm.acceleration_cost,
                                                  q_prev2=state.q_prev2))
-        res = state.solver.solve(q_init, blocks, self.constraints, points=pts, first=first)
+        if first:
+            constraints = self.constraints
+        else:
+            constraints = self._cached_constraints
+            for c in constraints:
+                c.reset()
+        res = state.solver.solve(q_init, blocks, constraints, points=pts, first=first)
         if first and c.anchors:  # seed the anchors at the solved pose, not at the rough start
             kin = state.solver.kinematics(res.q, pts)
             state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index])

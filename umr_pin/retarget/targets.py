@@ -187,10 +187,13 @@ class TargetMap:
 
     def _fitted_left(self, V: np.ndarray) -> np.ndarray:
         """Left direction (T, 3) of an unsegmented source: the template's +y turned by the yaw that
-        best maps the template's horizontal layout onto the frame's (2-D Procrustes over all vertices)."""
-        a = self.template[:, :2] - self.template[:, :2].mean(axis=0)
-        b = V[:, :, :2] - V[:, :, :2].mean(axis=1, keepdims=True)
-        cos = np.einsum("vi,tvi->t", a, b)
-        sin = np.einsum("v,tv->t", a[:, 0], b[:, :, 1]) - np.einsum("v,tv->t", a[:, 1], b[:, :, 0])
+        best maps the selected points' horizontal layout in the template onto the frame's (2-D
+        Procrustes: yaw = atan2(sum a x b, sum a . b) over centred (x, y) pairs)."""
+        a = self.transport(self.template[None], self.corners, self.bary)[0, :, :2]
+        a = a - a.mean(axis=0)
+        b = self.transport(V, self.corners, self.bary)[:, :, :2]
+        b = b - b.mean(axis=1, keepdims=True)
+        cos = np.einsum("ki,tki->t", a, b)
+        sin = np.einsum("k,tk->t", a[:, 0], b[:, :, 1]) - np.einsum("k,tk->t", a[:, 1], b[:, :, 0])
         yaw = np.arctan2(sin, cos)
         return np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], axis=1)

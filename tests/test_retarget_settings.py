@@ -1,0 +1,43 @@
+"""RetargetSettings: TOML in, JSON out, unknown keys and bad values refused."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from umr_pin.errors import ConfigError
+from umr_pin.retarget.settings import RetargetSettings
+
+
+def test_toml_round_trip(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text('mode = "bidirectional"\n[contacts]\ntau = 0.08\nanchors = false\n'
+                 "[solver]\niters = 2\n[solver.qp]\ntrust_radius = 0.3\n[dp]\nswitch_cost = 0.02\n")
+    s = RetargetSettings.from_toml(p)
+    assert s.mode == "bidirectional" and s.contacts.tau == 0.08 and not s.contacts.anchors
+    assert s.solver.iters == 2 and s.solver.qp.trust_radius == 0.3 and s.dp.switch_cost == 0.02
+    assert s.solver.first_iters == RetargetSettings().solver.first_iters  # untouched keys keep defaults
+    d = json.loads(s.to_json())
+    assert d["contacts"]["tau"] == 0.08 and d["solver"]["qp"]["trust_radius"] == 0.3
+    assert RetargetSettings.from_dict(d) == s
+
+
+@pytest.mark.parametrize("text, word", [
+    ("[contacts]\ntaux = 1\n", "contacts.taux"),
+    ("bogus = 1\n", "bogus"),
+    ('mode = "both"\n', "mode"),
+    ("[solver]\niters = 0\n", "iters"),
+    ('[contacts]\ntau = "x"\n', "contacts.tau"),
+    ("[targets]\nchunk_size = 1.5\n", "targets.chunk_size"),
+])
+def test_bad_settings_are_config_errors(tmp_path, text, word):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=word.replace(".", r"\.")):
+        RetargetSettings.from_toml(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        RetargetSettings.from_toml(tmp_path / "none.toml")
