@@ -64,6 +64,10 @@ def test_page_holds_every_moving_link_and_the_frame_count(g1, tmp_path):
     assert int(info["ghosts"]) == 3  # frames 0, 4, 8
     assert int(info["visibleghosts"]) == 1  # one ghost at a time
     assert float(info["duration"]) == pytest.approx((len(qs) - 1) / 30.0, rel=1e-3)
+    name, *pos = json.loads(info["firstlink"])  # the first pose is on screen before the clip plays
+    j = next(j for j in range(1, g1.model.njoints) if joint_link_name(g1.model, j) == name)
+    g1.forward(qs[0])
+    np.testing.assert_allclose(pos, g1.data.oMi[j].translation, atol=1e-5)
 
 
 @needs_chromium

@@ -52,6 +52,8 @@ _INFO_JS = """
   var frames = 0;
   clips.forEach(function (c) { c.tracks.forEach(function (t) { frames = Math.max(frames, t.times.length); }); });
   info.setAttribute("data-links", JSON.stringify(links));
+  var first = robot.children[links[0]].object.position;
+  info.setAttribute("data-firstlink", JSON.stringify([links[0], first.x, first.y, first.z]));
   info.setAttribute("data-frames", String(frames));
   info.setAttribute("data-ghosts", String(ghosts));
   info.setAttribute("data-visibleghosts", String(shown));
@@ -121,6 +123,8 @@ def viewer_commands(robot, qs: np.ndarray, fps: float, source=None, source_ids: 
         for j in names:
             tracks[j].append(data.oMi[j].homogeneous.copy())
     frames = list(range(len(qs)))
+    for j, mats in tracks.items():  # the first pose before the clip plays
+        out.append(pack(commands.SetTransform(mats[0], root.append("robot").append(names[j]))))
     for j, mats in tracks.items():
         clip = animation.AnimationClip(fps=fps)
         clip.tracks["position"] = animation.AnimationTrack("position", "vector3", frames,
@@ -149,6 +153,15 @@ def viewer_commands(robot, qs: np.ndarray, fps: float, source=None, source_ids: 
             clip = animation.AnimationClip(fps=fps)
             clip.tracks["visible"] = animation.AnimationTrack("visible", "boolean", keys, vals)
             anim.clips[path] = clip
+    # camera: orbit target at the robot's start (hip height), eye 3 m in front-left, slightly above
+    start = np.eye(4)
+    start[:2, 3] = qs[0, :2]
+    start[2, 3] = 0.5 * robot.height
+    cam = McPath(("Cameras", "default"))
+    out.append(pack(commands.SetTransform(start, cam)))
+    # the camera node below "rotated" is y-up: (x, y, z)_rotated = (x, z, -y)_world
+    out.append(pack(commands.SetProperty("position", [2.6, 0.3 * robot.height, -1.5],
+                                         cam.append("rotated").append("<object>"))))
     out.append(pack(commands.SetAnimation(anim, play=False, repetitions=0)))
     return out
 
