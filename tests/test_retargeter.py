@@ -1,0 +1,163 @@
+"""Retargeter end to end on G1: a source made of the robot's OWN surface along a known trajectory
+must give that trajectory back (identity correspondence, scale 1)."""
+
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from umr_pin.io.result import RetargetResult
+from umr_pin.retarget.constraints import FloorPoints
+from umr_pin.retarget.retargeter import Retargeter, _OncePerFrame
+from umr_pin.retarget.settings import PostprocessSettings, RetargetSettings
+from umr_pin.sources.motion import SurfaceMotion
+
+T = 20
+
+
+@pytest.fixture(scope="module")
+def scene(registry_robot):
+    from umr_pin.robot.collision import CollisionSet
+    from umr_pin.robot.surface import robot_surface
+
+    robot = registry_robot("g1")
+    surf = robot_surface(robot)
+    n = surf.n_points
+    corr = SimpleNamespace(
+        key="identity-test", n_points=n, human_faces=surf.face_ids, human_bary=surf.barycentric,
+        human_points=surf.points, segments=np.full(n, -1), robot_joint_ids=surf.joint_ids,
+        robot_links=surf.link_names, robot_local_points=surf.local_points, robot_local_normals=surf.local_normals,
+        robot_points=surf.points, robot_normals=surf.normals, robot_tpose=robot.tpose,
+        human_height=robot.height, robot_height=robot.height, scale=1.0)
+    # known smooth trajectory: every joint a sinusoid about the T-pose, root walking and turning
+    rng = np.random.default_rng(0)
+    nj = robot.nq - 7
+    amp, phase, freq = rng.uniform(0.1, 0.3, nj), rng.uniform(0, 2 * np.pi, nj), rng.uniform(0.5, 1.5, nj)
+    t = np.arange(T) / 30.0
+    Q = np.tile(robot.tpose, (T, 1))
+    Q[:, 7:] += amp * (np.sin(2 * np.pi * freq * t[:, None] + phase) - np.sin(phase))
+    Q[:, 7:] = np.clip(Q[:, 7:], robot.lower + 0.02, robot.upper - 0.02)
+    Q[:, 0] += 0.3 * t
+    Q[:, 2] += 0.05
+    for k in range(T):
+        Q[k, 3:7] = pin.Quaternion(pin.utils.rpyToMatrix(0.0, 0.0, 0.3 * t[k])).coeffs()
+    data = robot.model.createData()
+    mesh = np.stack([surf.mesh_at(robot, q, data) for q in Q])
+    motion = SurfaceMotion(template=surf.mesh_vertices, faces=surf.mesh_faces, segments=None, fps=30.0, n_frames=T,
+                           pose_fn=lambda ids: mesh[ids],
+                           provenance={"path": "robot-surface", "format": "synthetic", "hash": "abc"})
+    cs = CollisionSet(robot)
+    return SimpleNamespace(robot=robot, surf=surf, corr=corr, Q=Q, mesh=mesh, motion=motion, cs=cs)
+
+
+def _errors(scene, qpos):
+    model = scene.robot.model
+    dq = np.stack([pin.difference(model, a, b) for a, b in zip(scene.Q, qpos)])
+    joint_rms = float(np.sqrt(np.mean(dq[:, 6:] ** 2)))
+    P = np.stack([scene.surf.posed(scene.robot, q)[0] for q in qpos])
+    P0 = np.stack([scene.surf.posed(scene.robot, q)[0] for q in scene.Q])
+    return joint_rms, float(np.linalg.norm(P - P0, axis=2).max())
+
+
+@pytest.fixture(scope="module")
+def sequential(scene):
+    rt = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs)
+    return rt, rt.run(scene.motion, progress=False)
+
+
+def test_recovers_a_known_trajectory(scene, sequential):
+    rt, res = sequential
+    joint_rms, point_max = _errors(scene, res.qpos)
+    assert joint_rms < 0.05 and point_max < 0.01, (joint_rms, point_max)
+    assert res.qpos.shape == (T, scene.robot.nq) and (res.frame_flags & 1 == 0).all()
+    assert np.all(res.frame_cost >= 0) and np.all(np.isfinite(res.frame_cost))
+    # result provenance
+    assert res.joint_names == scene.robot.joint_names and res.fps == 30.0
+    assert res.source_path == "robot-surface" and res.source_format == "synthetic" and res.source_hash == "abc"
+    assert res.correspondence_hash == "identity-test" and res.robot_hash == scene.robot.description_hash
+    assert np.array_equal(res.frame_ids, np.arange(T))
+    assert RetargetSettings.from_dict(res.settings) == rt.settings
+    assert np.all(res.qpos[:, 7:] >= scene.robot.lower - 1e-12) and np.all(res.qpos[:, 7:] <= scene.robot.upper + 1e-12)
+
+
+def test_same_output_twice_and_round_trip(scene, sequential, tmp_path):
+    _, res = sequential
+    again = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs).run(
+        scene.motion, progress=False)
+    # equal up to BLAS summation order (alignment-dependent kernels differ in the last bit)
+    assert np.allclose(res.qpos, again.qpos, rtol=0, atol=1e-10)
+    assert np.allclose(res.frame_cost, again.frame_cost, rtol=1e-8, atol=1e-14)
+    loaded = RetargetResult.load(res.save(tmp_path / "r.npz"))
+    assert np.array_equal(loaded.qpos, res.qpos) and loaded.settings_json == res.settings_json
+    assert np.array_equal(loaded.frame_flags, res.frame_flags)
+
+
+def test_bidirectional_recovers_and_frame_subset(scene):
+    s = RetargetSettings(mode="bidirectional")
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    frames = np.arange(2, 14)
+    res = rt.run(scene.motion, frames=frames, progress=False)
+    sub = SimpleNamespace(**{**vars(scene), "Q": scene.Q[frames]})
+    joint_rms, point_max = _errors(sub, res.qpos)
+    assert joint_rms < 0.05 and point_max < 0.01, (joint_rms, point_max)
+    assert np.array_equal(res.frame_ids, frames) and res.extras["choice"].shape == (len(frames),)
+
+
+def test_streaming_step_equals_the_unfiltered_run(scene):
+    s = RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False))
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    frames = np.arange(6)
+    batch = rt.run(scene.motion, frames=frames, progress=False).qpos
+    rt.begin(scene.motion.template, scene.motion.faces)
+    streamed = np.stack([rt.step(scene.mesh[k]) for k in frames])
+    assert np.allclose(streamed, batch, atol=1e-12)
+
+
+def test_rows_reused_within_a_frame_are_first_order(scene, rng):
+    """_OncePerFrame: rows built at q0 and shifted to q = q0 (+) d agree with rows built at q to O(|d|^2)."""
+    robot = scene.robot
+    model = robot.model
+    data = model.createData()
+    rt = Retargeter(robot, scene.corr, RetargetSettings(), collision_set=scene.cs)
+    n = len(rt.all_points)
+    block = FloorPoints(rt.all_points, band=10.0, max_rows=n)  # every point a row
+
+    def by_id(rows):
+        out = np.empty(n)
+        out[rows.ids] = rows.lower
+        return out
+
+    q0 = scene.Q[5]
+    errs = []
+    d0 = rng.normal(size=model.nv)
+    for eps in (1e-2, 5e-3):
+        q = pin.integrate(model, q0, d0 * eps / np.linalg.norm(d0))
+        cached = _OncePerFrame(block)
+        cached.rows(model, data, q0)
+        errs.append(np.abs(by_id(cached.rows(model, data, q)) - by_id(block.rows(model, data, q))).max())
+    assert errs[0] < 1e-3 and errs[1] < errs[0] / 3  # second order: halving the step quarters the error
+
+
+def test_projection_lifts_a_pose_out_of_the_floor(scene, sequential):
+    rt, res = sequential
+    q = res.qpos[3].copy()
+    data = rt.model.createData()
+    pin.forwardKinematics(rt.model, data, q)
+    lowest = float(rt.all_points.positions(data)[:, 2].min())
+    q[2] -= lowest + 0.03  # 3 cm into the floor
+    assert rt.violations(q) > 0.02
+    fixed, mask = rt.project(q[None])
+    assert mask[0] and rt.violations(fixed[0]) <= rt.settings.postprocess.project_tol
+    # the projection is a small change: joints move little, the root mostly up
+    dq = pin.difference(rt.model, q, fixed[0])
+    assert 0.02 < dq[2] < 0.05 and np.abs(dq[6:]).max() < 0.1
+
+
+def test_settings_change_the_solver(scene):
+    s = dataclasses.replace(RetargetSettings(), contacts=dataclasses.replace(RetargetSettings().contacts, anchors=False))
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    assert rt.run(scene.motion, frames=np.arange(3), progress=False).settings["contacts"]["anchors"] is False
