@@ -6,6 +6,7 @@ A command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run
 
 COMMANDS: tuple[str, ...] = (
     "robots",
+    "correspondence",
     "export",
     "compare",
     "evaluate",

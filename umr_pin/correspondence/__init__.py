@@ -6,7 +6,8 @@ Pipeline on plain arrays (the caller supplies meshes in the world frame of :mod:
     geodesic_knn (human samples) ->  train_correspondence  ->  bind_to_mesh (robot: link; human: triangle)
     cache_key / save_correspondence / load_correspondence;  quality measures.
 
-:func:`build_correspondence` runs the whole stage (with the cache) and returns a :class:`Correspondence`.
+:func:`build_correspondence` (robot, source template) runs the whole stage with the cache and returns
+the :class:`Correspondence` that Stage II reads; :func:`build_from_arrays` is its inner step on arrays.
 """
 
 from .binding import (
@@ -16,7 +17,13 @@ from .binding import (
     point_labels,
     vertex_normals,
 )
-from .build import Correspondence, build_correspondence
+from .build import (
+    build_correspondence,
+    build_from_arrays,
+    cache_path,
+    main_faces,
+    quality_report,
+)
 from .cache import FORMAT_VERSION, cache_key, load_correspondence, save_correspondence
 from .canonical import (
     CanonicalFrame,
@@ -24,6 +31,7 @@ from .canonical import (
     pelvis_center_from_segments,
     template_order,
 )
+from .correspondence import Correspondence
 from .geodesic import edge_pairs, geodesic_knn, sample_graph
 from .losses import EdgeSmoothness, chamfer_loss, edge_smoothness_loss, repulsion_loss
 from .network import PointNetEncoder, TemplateResidualAE
@@ -32,6 +40,8 @@ from .quality import (
     normalized_chamfer,
     segment_link_share,
     segment_link_table,
+    semantic_joint_sets,
+    uncovered_links,
 )
 from .sampling import (
     SurfaceSamples,
@@ -56,7 +66,9 @@ __all__ = [
     "bind_to_mesh",
     "body_height",
     "build_correspondence",
+    "build_from_arrays",
     "cache_key",
+    "cache_path",
     "chamfer_loss",
     "coverage",
     "edge_pairs",
@@ -66,9 +78,11 @@ __all__ = [
     "geodesic_knn",
     "interpolate",
     "load_correspondence",
+    "main_faces",
     "normalized_chamfer",
     "pelvis_center_from_segments",
     "point_labels",
+    "quality_report",
     "repulsion_loss",
     "sample_even",
     "sample_graph",
@@ -76,7 +90,9 @@ __all__ = [
     "save_correspondence",
     "segment_link_share",
     "segment_link_table",
+    "semantic_joint_sets",
     "template_order",
     "train_correspondence",
+    "uncovered_links",
     "vertex_normals",
 ]

@@ -8,6 +8,21 @@
   ``threshold x h`` (default 3 % of the height). Low coverage means parts of the robot (a hand, a foot)
   received no slots and cannot be driven.
 * Per-segment link statistics: for each human segment, which robot links its slots landed on.
+* Semantic sanity (:func:`semantic_joint_sets`): the robot joints where a checked human segment
+  belongs, from the kinematic-tree limb chains of :mod:`umr_pin.robot.limbs` (no link names):
+
+  - ``leftHand`` / ``rightHand``: every joint in the subtree of that arm's elbow (forearm, wrist,
+    hand, fingers), i.e. "beyond the elbow";
+  - ``leftFoot`` / ``rightFoot``: every joint in the subtree of that leg's knee (shank, ankle, foot);
+  - ``head``: the subtree of the head chain's first joint, plus the chest (the torso link above the
+    shoulders, where the arms branch) when the robot has no head joint.
+
+  A chain without a middle joint uses its last joint instead. With ``distal=True`` the hands and
+  feet must land beyond the wrist / ankle instead (the subtree of the first joint after the elbow /
+  knee): a stricter diagnostic, not the 95 % criterion (Anny's foot segment includes the ankle, which
+  a robot carries on its shank).
+* Uncovered links (:func:`uncovered_links`): links holding more than a share of the surface area
+  (default 2 %) that received no correspondence point.
 """
 
 from __future__ import annotations
@@ -22,6 +37,10 @@ from umr_pin.sources.segments import INDEX, SEGMENTS
 
 #: Default coverage radius as a fraction of the body height.
 COVERAGE_THRESHOLD = 0.03
+#: A link with more than this share of the surface area must receive correspondence points.
+UNCOVERED_AREA_SHARE = 0.02
+#: Human segments checked by the semantic sanity test.
+CHECKED_SEGMENTS = ("leftHand", "rightHand", "leftFoot", "rightFoot", "head")
 
 
 def _cloud(x: np.ndarray, name: str) -> np.ndarray:
@@ -88,3 +107,58 @@ def segment_link_share(labels: np.ndarray, link_ids: np.ndarray,
         mine = lab == idx
         out[name] = float(np.isin(link[mine], np.fromiter(links, dtype=np.int64)).mean()) if mine.any() else float("nan")
     return out
+
+
+def _subtree(model, top: int) -> set[int]:
+    """Joint ``top`` and every joint below it in the Pinocchio tree."""
+    out = {int(top)}
+    for j in range(int(top) + 1, model.njoints):  # parents precede children in a Pinocchio model
+        if model.parents[j] in out:
+            out.add(j)
+    return out
+
+
+def semantic_joint_sets(model, limbs, distal: bool = False) -> dict[str, set[int]]:
+    """Checked segment name -> the Pinocchio joint ids where its points belong (see the module docstring).
+
+    Args:
+        model: the robot's ``pinocchio.Model``.
+        limbs: its :class:`umr_pin.robot.limbs.Limbs`.
+        distal: hands beyond the wrist and feet beyond the ankle instead of beyond the elbow / knee.
+    """
+    def jid(name: str) -> int:
+        return int(model.getJointId(name))
+
+    def beyond_middle(chain) -> set[int]:
+        if chain.middle is None:
+            return _subtree(model, jid(chain.joints[-1]))
+        i = chain.joints.index(chain.middle) + (1 if distal else 0)
+        return _subtree(model, jid(chain.joints[min(i, len(chain.joints) - 1)]))
+
+    out = {"leftHand": beyond_middle(limbs.left_arm), "rightHand": beyond_middle(limbs.right_arm),
+           "leftFoot": beyond_middle(limbs.left_leg), "rightFoot": beyond_middle(limbs.right_leg)}
+    if limbs.head is not None:
+        out["head"] = _subtree(model, jid(limbs.head.joints[0]))
+    else:
+        chest = limbs.torso.joints[-1] if limbs.torso.joints else limbs.pelvis_joint
+        out["head"] = {jid(chest)}
+    return out
+
+
+def uncovered_links(face_areas: np.ndarray, face_links: np.ndarray, point_links: np.ndarray,
+                    share: float = UNCOVERED_AREA_SHARE) -> list[int]:
+    """Links (ids as in ``face_links``) with more than ``share`` of the total area and no point.
+
+    Args:
+        face_areas: (F,) area of each surface triangle.
+        face_links: (F,) int link of each triangle.
+        point_links: (N,) int link of each correspondence point.
+    """
+    a = np.asarray(face_areas, dtype=float)
+    fl = np.asarray(face_links, dtype=np.int64)
+    if a.shape != fl.shape:
+        raise InputError(f"face_areas and face_links must have the same shape, got {a.shape}, {fl.shape}")
+    links, inverse = np.unique(fl, return_inverse=True)
+    area = np.bincount(inverse.reshape(-1), weights=a, minlength=len(links))
+    big = links[area > share * a.sum()]
+    return sorted(int(x) for x in np.setdiff1d(big, np.asarray(point_links, dtype=np.int64)))
