@@ -61,3 +61,14 @@ def test_output_naming_follows_the_reference(tmp_path):
     assert output_path_for("x.npz", tmp_path, "/robots/talos_full.urdf") == tmp_path / "x_talos_full.npz"
     assert robot_label("g1") == "g1"
     assert default_output_root("g1") == Path("out/batch/g1")
+
+
+def test_symlinked_clip_is_found_under_its_link_name(tmp_path):
+    real = tmp_path / "elsewhere"
+    real.mkdir()
+    (real / "walk.bvh").write_text("HIERARCHY\n")
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    (folder / "linked.bvh").symlink_to(real / "walk.bvh")
+    clips = discover_clips(folder, ("*.bvh",))
+    assert [relative_name(c, folder) for c in clips] == ["linked.bvh"]

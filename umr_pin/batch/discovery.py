@@ -44,15 +44,16 @@ def discover_clips(motion_folder: str | os.PathLike, patterns: Sequence[str] = D
         for name in filenames:
             if name.startswith(".") or not any(fnmatch.fnmatch(name, p) for p in patterns):
                 continue
-            found.append(Path(dirpath, name).resolve())
-    root = folder.resolve()
+            found.append(Path(os.path.abspath(os.path.join(dirpath, name))))  # symlinked clips keep their place
+    root = Path(os.path.abspath(folder))
     found.sort(key=lambda p: relative_name(p, root))
     return found[:limit] if limit is not None else found
 
 
 def relative_name(path: str | os.PathLike, motion_folder: str | os.PathLike) -> str:
     """``path`` relative to ``motion_folder``, with ``/`` separators (the clip's name in the summary)."""
-    return PurePosixPath(Path(path).resolve().relative_to(Path(motion_folder).resolve())).as_posix()
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(motion_folder))
+    return PurePosixPath(Path(rel)).as_posix()
 
 
 def robot_label(robot: str) -> str:
