@@ -205,13 +205,39 @@ def bench_real(schedules: tuple[tuple[int, float], ...] = ((500, 1e-3), (100, 3e
     return rows
 
 
+def bench_stage1(robot_id: str = "g1", n: int = 4096, steps: int | None = None, lr: float | None = None) -> dict:
+    """``build_correspondence`` end to end (Anny template -> robot, N points, a fresh cache folder):
+    seconds per part (sampling includes the robot surface), wall and CPU totals, the cache-hit time
+    and the quality report (Chamfer, coverage, semantic shares)."""
+    import tempfile
+
+    from umr_pin.correspondence import build_correspondence
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.anny_body import AnnyBody
+
+    over = {"num_points": n, **({"steps": steps} if steps else {}), **({"lr": lr} if lr else {})}
+    settings = TrainSettings.fast(**over)
+    robot = RobotModel.load(robot_id)
+    robot.tpose  # noqa: B018  (the T-pose solve is not part of Stage I)
+    body = AnnyBody.load()
+    with tempfile.TemporaryDirectory() as folder:
+        corr, w, c = _timed(lambda: build_correspondence(robot, body, settings, cache_dir=folder, progress=False))
+        _, w_hit, _ = _timed(lambda: build_correspondence(robot, body, settings, cache_dir=folder, progress=False))
+    qual = corr.quality
+    return {"robot": robot_id, "n": n, "steps": settings.steps, "lr": settings.lr, "wall": round(w, 1),
+            "cpu": round(c, 1), "cache_hit_wall": round(w_hit, 2), "seconds": qual["seconds"],
+            "chamfer": qual["chamfer"], "coverage": qual["coverage"], "semantic": qual["semantic"],
+            "semantic_distal": qual["semantic_distal"], "uncovered_links": qual["uncovered_links"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--human", action="store_true", help="also train the human (reference batch 2)")
-    ap.add_argument("--only", choices=["sampling", "geodesic", "training", "step", "real"], default=None)
+    ap.add_argument("--only", choices=["sampling", "geodesic", "training", "step", "real", "stage1"], default=None)
+    ap.add_argument("--robot", default="g1", help="robot of --only stage1")
     ap.add_argument("--real", default="500@1e-3,100@3e-3", help="schedules steps@lr for --only real")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -223,6 +249,8 @@ def main() -> None:
         print("training", bench_training(steps=args.steps, threads=args.threads, train_human=args.human, lr=args.lr))
     if args.only in (None, "step"):
         print("step", bench_step(threads=args.threads))
+    if args.only == "stage1":
+        print("stage1", bench_stage1(args.robot, steps=args.steps if args.steps != 500 else None), flush=True)
     if args.only == "real":
         schedules = tuple((int(a), float(b)) for a, b in (x.split("@") for x in args.real.split(",")))
         print("real", bench_real(schedules, args.threads, args.human))

@@ -141,6 +141,10 @@ def test_save_load_round_trip_and_robot_check(built, icub, tmp_path):
     with pytest.raises(InputError, match="other inputs"):
         Correspondence.load(path, expected_key="0" * 64)
     c.check_robot(icub)
+    renamed = dataclasses.replace(c, robot_links=np.where(c.robot_links == c.robot_links[0], "no_such_link",
+                                                           c.robot_links))
+    with pytest.raises(InputError, match="no_such_link"):
+        renamed.check_robot(icub)
     from umr_pin.robot.model import RobotModel
 
     with pytest.raises(InputError, match="rebuild"):

@@ -30,7 +30,9 @@ Schedules (same samples, one process; normalised Chamfer / share of hand, forear
 the matching G1 links, left side): reference 500 steps at lr 1e-3: 0.00681 / 1.00, 0.91, 0.42 in 55 s
 CPU; 150 steps at 2e-3: 0.00665 / 1.00, 0.90, 0.56 in 17 s; 100 at 3e-3: 0.00655 / 1.00, 0.83, 0.60 in
 11 s; 60 at 5e-3 is too fast (0.00969, feet 0.11). The defaults stay the reference's;
-:meth:`TrainSettings.fast` gives the 150-step schedule (3.3x fewer steps, no measured loss).
+:meth:`TrainSettings.fast` gives the 150-step schedule (3.3x fewer steps, no measured loss) and is
+what :func:`~.build.build_correspondence` uses unless told otherwise (Stage I on G1 at N = 4096 in
+25.7 s wall, ``scripts/bench_correspondence.py --only stage1``).
 """
 
 from __future__ import annotations
