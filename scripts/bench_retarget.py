@@ -193,7 +193,163 @@ def bench_sequence(n_frames: int = 60, seed: int = 0) -> dict[str, float]:
             "seq_qp_warm_failures": float(solver.qp.stats["warm_failures"])}
 
 
+# ----------------------------------------------------------------------------- Stage II end to end
+def nearest_correspondence(robot, motion, n: int = 4096, seed: int = 0):
+    """A stand-in for Stage I (speed measurements only): n points sampled evenly on the source
+    template, each paired with the robot T-pose surface point nearest to it after both are
+    normalised by their heights (z / H, horizontal offset from the centroid / H).  Segments are
+    those of the source vertex with the largest barycentric weight."""
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+
+    from umr_pin.correspondence.sampling import sample_even
+    from umr_pin.robot.surface import robot_surface
+
+    tpl, faces = np.asarray(motion.template), np.asarray(motion.faces)
+    hs = sample_even(tpl, faces, n, seed)
+    surf = robot_surface(robot)
+    Hh = float(tpl[:, 2].max() - tpl[:, 2].min())
+    Hr = float(robot.height)
+
+    def norm(p, H):
+        out = p / H
+        out[:, :2] -= out[:, :2].mean(axis=0)
+        return out
+
+    j = cKDTree(norm(surf.points.copy(), Hr)).query(norm(hs.points.copy(), Hh))[1]
+    seg = np.full(n, -1) if motion.segments is None else np.asarray(motion.segments)[
+        faces[hs.face_ids, np.argmax(hs.barycentric, axis=1)]]
+    return SimpleNamespace(
+        key=f"nearest-{robot.id}-{n}", n_points=n, human_faces=hs.face_ids, human_bary=hs.barycentric,
+        human_points=hs.points, segments=seg, robot_joint_ids=surf.joint_ids[j], robot_links=surf.link_names[j],
+        robot_local_points=surf.local_points[j], robot_local_normals=surf.local_normals[j],
+        robot_points=surf.points[j], robot_normals=surf.normals[j], robot_tpose=robot.tpose,
+        human_height=Hh, robot_height=Hr, scale=Hr / Hh)
+
+
+class _Split:
+    """Exclusive wall time per label of wrapped functions (a nested call's time goes to its own label)."""
+
+    def __init__(self) -> None:
+        import time
+
+        self.clock = time.perf_counter
+        self.total: dict[str, float] = {}
+        self.stack: list[list[float]] = []
+
+    def wrap(self, owner, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+        split = self
+
+        def timed(*a, **k):
+            split.stack.append([0.0])
+            t0 = split.clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                dt = split.clock() - t0
+                child = split.stack.pop()[0]
+                split.total[label] = split.total.get(label, 0.0) + dt - child
+                if split.stack:
+                    split.stack[-1][0] += dt
+
+        setattr(owner, name, timed)
+
+
+def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True) -> dict[str, float]:
+    """Stage II on G1 with the built-in demo (segmented, 456 selected points), floor and
+    self-collision on, one thread.  Returns frames/s of the whole run (targets, contacts, passes,
+    filter, projection) and the split in ms per frame."""
+    import dataclasses
+    import time
+
+    import umr_pin.retarget.retargeter as rmod
+    import umr_pin.retarget.step as smod
+    from umr_pin.retarget.contacts import SelfContactMapper
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.retarget.settings import RetargetSettings
+    from umr_pin.retarget.targets import TargetMap
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.demo import demo_motion
+
+    robot = RobotModel.load("g1")
+    motion = demo_motion()
+    if n_frames is not None:
+        motion = motion.with_frames(np.arange(min(n_frames, motion.n_frames)))
+    corr = nearest_correspondence(robot, motion)
+    settings = dataclasses.replace(RetargetSettings(), mode=mode)
+    rt = Retargeter(robot, corr, settings)
+    sp = _Split()
+    if split:
+        sp.wrap(BoundPoints, "evaluate", "fk_jacobians")
+        sp.wrap(BoundPoints, "positions", "fk_jacobians")
+        sp.wrap(smod, "stack_residuals", "assembly")
+        sp.wrap(StepQP, "solve", "qp")
+        sp.wrap(FloorCollision, "rows", "collision")
+        sp.wrap(SelfCollision, "rows", "collision")
+        sp.wrap(FloorPoints, "rows", "floor_points")
+        sp.wrap(TargetMap, "chunk", "targets")
+        sp.wrap(rmod, "ground_map", "contacts")
+        sp.wrap(SelfContactMapper, "__call__", "contacts")
+        sp.wrap(rmod, "filter_trajectory", "filter")
+        sp.wrap(Retargeter, "project", "projection")
+    t_src = time.perf_counter()
+    for _ in motion.chunks(chunk_size=settings.targets.chunk_size):
+        pass
+    t_src = time.perf_counter() - t_src
+    t0 = time.perf_counter()
+    res = rt.run(motion, progress=False)
+    wall = time.perf_counter() - t0
+    T = motion.n_frames
+    out = {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * (
+        2 if mode == "bidirectional" else 1), 1e-9), f"{mode}_frames": float(T),
+        f"{mode}_source_vertices_ms_per_frame": t_src / T * 1e3,
+        f"{mode}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
+    for k, v in sp.total.items():
+        out[f"{mode}_{k}_ms_per_frame"] = v / T * 1e3
+    if split:
+        accounted = sum(sp.total.values()) + t_src * (2 if mode == "bidirectional" else 1)
+        out[f"{mode}_other_python_ms_per_frame"] = (wall - accounted) / T * 1e3
+    return out
+
+
+def bench_targets(chunk: int = 128) -> dict[str, float]:
+    """Target computation alone (transport, T-pose-offset normals, pelvis, heading) on the demo,
+    posed vertices precomputed: frames/s."""
+    import time
+
+    from umr_pin.retarget.selection import select_points
+    from umr_pin.retarget.targets import TargetMap
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.demo import demo_motion
+
+    robot = RobotModel.load("g1")
+    motion = demo_motion()
+    corr = nearest_correspondence(robot, motion)
+    sel = select_points(corr)
+    V = motion.vertices(np.arange(motion.n_frames))
+    tm = TargetMap.from_correspondence(corr, motion.faces, motion.template, sel.index)
+    best = np.inf
+    for _ in range(3):
+        tm.reset_centre()
+        t0 = time.perf_counter()
+        for s in range(0, len(V), chunk):
+            tm.chunk(V[s:s + chunk])
+        best = min(best, time.perf_counter() - t0)
+    return {"targets_fps": len(V) / best, "targets_points": float(len(sel))}
+
+
 if __name__ == "__main__":
+    import sys
+
+    if "--stage2" in sys.argv:
+        results = bench_targets()
+        results.update(bench_stage2(mode="sequential"))
+        results.update(bench_stage2(mode="bidirectional"))
+        for k, v in results.items():
+            print(f"{k:48s} {v:10.3f}")
+        raise SystemExit(0)
     results = bench()
     results.update(bench_sequence())
     for k, v in results.items():

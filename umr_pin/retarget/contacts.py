@@ -110,10 +110,13 @@ class SelfContactMapper:
         self._ends = np.append(self._starts[1:], len(s))
         A = adjacency_matrix()
         L = self._labels
+        pos = np.searchsorted(L, s)  # block of every (sorted) point
+        self._block = pos
         # allowed segment pairs (label a < label b, not adjacent): the upper block triangle
         self._allowed_seg = (~A[np.ix_(L, L)]) & (L[:, None] < L[None, :])
-        allowed = self._allowed_seg[np.searchsorted(L, s)[:, None], np.searchsorted(L, s)[None, :]]
-        self._allowed = allowed  # (K, K) in sorted order
+        # 0 where a pair is allowed, inf elsewhere: one add per frame masks the distance matrix
+        self._penalty = np.where(self._allowed_seg[pos[:, None], pos[None, :]], 0.0, np.inf)
+        self._rank_from_top = (self.k - np.arange(self.k))[:, None]  # first index wins a max
 
     def empty(self) -> SelfContactMap:
         return SelfContactMap(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
@@ -125,9 +128,12 @@ class SelfContactMapper:
         st = self.settings
         P = np.asarray(points, dtype=float)[self._order]
         sq = np.einsum("ij,ij->i", P, P)
-        D2 = sq[:, None] + sq[None, :] - 2.0 * (P @ P.T)
+        D2 = P @ P.T
+        D2 *= -2.0
+        D2 += sq[:, None]
+        D2 += sq[None, :]
         np.maximum(D2, 0.0, out=D2)
-        D2[~self._allowed] = np.inf
+        D2 += self._penalty
         # global threshold top-k
         ia, ib = np.nonzero(D2 <= st.tau * st.tau)
         d2 = D2[ia, ib]
@@ -135,27 +141,18 @@ class SelfContactMapper:
             keep = np.lexsort((ib, ia, d2))[: st.self_topk]
             ia, ib, d2 = ia[keep], ib[keep], d2[keep]
         w = np.ones(len(ia))
-        # closest pair of every allowed segment pair: per column block, then per row block
-        nl = len(self._labels)
-        col_min = np.full((self.k, nl), np.inf)
-        col_arg = np.zeros((self.k, nl), dtype=np.int64)
-        for b in range(nl):
-            blk = D2[:, self._starts[b]:self._ends[b]]
-            j = blk.argmin(axis=1)
-            col_arg[:, b] = j + self._starts[b]
-            col_min[:, b] = blk[np.arange(self.k), j]
-        pa, pb, pd = [], [], []
-        for a in range(nl):
-            blk = col_min[self._starts[a]:self._ends[a]]
-            i = blk.argmin(axis=0)
-            dmin = blk[i, np.arange(nl)]
-            ok = np.isfinite(dmin) & self._allowed_seg[a]
-            cols = np.flatnonzero(ok)
-            rows = i[cols] + self._starts[a]
-            pa.append(rows)
-            pb.append(col_arg[rows, cols])
-            pd.append(dmin[cols])
-        ca, cb, cd = np.concatenate(pa), np.concatenate(pb), np.concatenate(pd)
+        # closest pair of every allowed segment pair (a, b): block minima by reduceat, then the first
+        # row / column attaining each minimum
+        starts = self._starts
+        col_min = np.minimum.reduceat(D2, starts, axis=1)           # (K, nl): min over block b of row i
+        M = np.minimum.reduceat(col_min, starts, axis=0)            # (nl, nl): min over blocks a x b
+        wa, wb = np.nonzero(np.isfinite(M) & self._allowed_seg)
+        hit = col_min == M[self._block]                             # (K, nl): row i attains its block's min
+        first_row = self.k - np.maximum.reduceat(hit * self._rank_from_top, starts, axis=0)  # (nl, nl)
+        ca = first_row[wa, wb]
+        cd = M[wa, wb]
+        cols = (D2[ca] == cd[:, None]) & (self._block[None, :] == wb[:, None])
+        cb = np.argmax(cols, axis=1)
         rank = np.empty(len(cd))
         rank[np.argsort(cd, kind="stable")] = np.arange(len(cd))
         cw = 1.0 - (1.0 - st.self_rank_min) * rank / max(len(cd) - 1, 1)

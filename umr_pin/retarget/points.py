@@ -14,7 +14,9 @@ and angular velocity, both in world axes) ``J_j = [J_lin; J_ang]`` (6, nv):
     J_n,i = -[n_i]x J_ang,j                     (3, nv)
 
 Only ONE joint Jacobian per distinct parent joint is read (``pin.computeJointJacobians`` once, then
-``pin.getJointJacobian`` per joint); the per-point part is vectorised numpy.
+``pin.getJointJacobian`` per joint); the per-point part is vectorised numpy, implemented once in
+:mod:`umr_pin.robot.kinematics` (this module's ``skew``, ``cross_columns``, ``joint_placements``,
+``joint_jacobians`` and ``world_point_jacobians`` are that module's functions).
 """
 
 from __future__ import annotations
@@ -25,57 +27,18 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import InputError
+from umr_pin.robot.kinematics import (
+    cross_columns,
+    joint_placements,
+    point_normal_kinematics,
+    skew,
+    world_point_jacobians,
+)
+from umr_pin.robot.kinematics import stacked_joint_jacobians as joint_jacobians
 
-
-def skew(a: np.ndarray) -> np.ndarray:
-    """Cross-product matrices (N, 3, 3) of vectors (N, 3): ``skew(a)[n] @ b == cross(a[n], b)``."""
-    a = np.asarray(a, dtype=float).reshape(-1, 3)
-    S = np.zeros((len(a), 3, 3))
-    S[:, 0, 1], S[:, 0, 2] = -a[:, 2], a[:, 1]
-    S[:, 1, 0], S[:, 1, 2] = a[:, 2], -a[:, 0]
-    S[:, 2, 0], S[:, 2, 1] = -a[:, 1], a[:, 0]
-    return S
-
-
-def cross_columns(a: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``[a]x B`` for a batch: a (N, 3), B (N, 3, k) -> (N, 3, k) (each column of B crossed by a).
-
-    A batched matmul with the skew matrices: measured 4x faster than ``np.cross`` on (500, 3, 35).
-    """
-    return skew(a) @ B
-
-
-def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World rotations (K, 3, 3) and origins (K, 3) of ``joint_ids`` from ``data.oMi``."""
-    oMi = data.oMi
-    H = np.stack([oMi[j].homogeneous for j in np.asarray(joint_ids).tolist()]) if len(joint_ids) else np.zeros((0, 4, 4))
-    return H[:, :3, :3], H[:, :3, 3]
-
-
-def joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked ``LOCAL_WORLD_ALIGNED`` joint Jacobians of ``joint_ids`` (K,): (J_lin, J_ang), each (K, 3, nv).
-
-    Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
-    """
-    J = np.empty((len(joint_ids), 6, model.nv))
-    for k, j in enumerate(np.asarray(joint_ids).tolist()):
-        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
-    return J[:, :3], J[:, 3:]
-
-
-def world_point_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray,
-                          points: np.ndarray) -> np.ndarray:
-    """Jacobians (N, 3, nv) of world points ``points`` (N, 3) rigidly attached to ``joint_ids`` (N,).
-
-    Used for bound points and for coal witness points.  Needs ``computeJointJacobians`` on ``data``.
-    """
-    joint_ids = np.asarray(joint_ids, dtype=np.int64)
-    points = np.asarray(points, dtype=float).reshape(-1, 3)
-    uniq, inv = np.unique(joint_ids, return_inverse=True)
-    J_lin, J_ang = joint_jacobians(model, data, uniq)
-    _, origins = joint_placements(data, uniq)
-    J_ang_pt = J_ang[inv]
-    return J_lin[inv] - cross_columns(points - origins[inv], J_ang_pt)
+# The batched kinematics live in ONE place, robot/kinematics.py (re-exported here for the blocks).
+__all__ = ["BoundPoints", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements", "point_kinematics",
+           "skew", "world_point_jacobians"]
 
 
 @dataclass(frozen=True)
@@ -216,17 +179,12 @@ class BoundPoints:
             if q is None:
                 raise InputError("BoundPoints.evaluate: q is required when update=True")
             pin.computeJointJacobians(model, data, q)
-        uniq, inv, c, m = self._select(idx)
-        R, o = joint_placements(data, uniq)
-        J_lin, J_ang = joint_jacobians(model, data, uniq)
-        Rn = R[inv]
-        p = (Rn @ c[:, :, None])[:, :, 0] + o[inv]
-        n = (Rn @ m[:, :, None])[:, :, 0]
-        Ja = J_ang[inv]
-        Jp = J_lin[inv]
-        Jp -= cross_columns(p - o[inv], Ja)  # in place: each (N, 3, nv) temporary costs page faults
-        Jn = cross_columns(n, Ja)
-        np.negative(Jn, out=Jn)
+        if idx is None:
+            jid, c, m = self.joint_ids, self.local_positions, self.local_normals
+        else:
+            idx = np.asarray(idx)
+            jid, c, m = self.joint_ids[idx], self.local_positions[idx], self.local_normals[idx]
+        p, Jp, n, Jn = point_normal_kinematics(model, data, jid, c, m)
         return PointKinematics(p, n, Jp, Jn, self if idx is None else None)
 
     # --- Pinocchio frames -----------------------------------------------------------------

@@ -83,11 +83,13 @@ class PassResult:
         qpos: (T, nq) configurations.
         cost: (T,) mean squared residual row after each frame's last step.
         flags: (T,) int step flags.
+        iterations: (T,) Gauss-Newton iterations run per frame.
     """
 
     qpos: np.ndarray
     cost: np.ndarray
     flags: np.ndarray
+    iterations: np.ndarray
 
 
 class _PassState:
@@ -268,7 +270,7 @@ class Retargeter:
         T = len(ids)
         order = np.arange(T)[::-1] if reverse else np.arange(T)
         Q = np.empty((T, self.model.nq))
-        cost, flags = np.empty(T), np.zeros(T, dtype=np.int64)
+        cost, flags, iters = np.empty(T), np.zeros(T, dtype=np.int64), np.zeros(T, dtype=np.int64)
         state = _PassState(self)
         cs = self.settings.targets.chunk_size
         t0, done = time.perf_counter(), 0
@@ -277,13 +279,13 @@ class Retargeter:
             tg = tmap.chunk(motion.vertices(ids[rows]))
             for k, row in enumerate(rows.tolist()):
                 r = self._frame(state, tg, k)
-                Q[row], cost[row], flags[row] = r.q, r.cost, r.flags
+                Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
             done += len(rows)
             if progress:
                 el = time.perf_counter() - t0
                 log.info("%s pass: %d/%d frames (%.0f fps)", "backward" if reverse else "forward", done, T,
                          done / max(el, 1e-9))
-        return PassResult(Q, cost, flags)
+        return PassResult(Q, cost, flags, iters)
 
     # --------------------------------------------------------------------------- post-processing
     def violations(self, q: np.ndarray) -> float:
@@ -334,7 +336,7 @@ class Retargeter:
         tmap.set_centre(motion.vertices(ids[:1])[0])
         st = self.settings
         fwd = self._pass(motion, tmap, ids, False, progress)
-        extras: dict[str, np.ndarray] = {}
+        extras: dict[str, np.ndarray] = {"iterations": fwd.iterations}
         if st.mode == "bidirectional":
             bwd = self._pass(motion, tmap, ids, True, progress)
             dp = merge_bidirectional(self.model, fwd.qpos, bwd.qpos, fwd.cost, bwd.cost, st.dp)
@@ -342,6 +344,7 @@ class Retargeter:
             cost = np.where(dp.choice == 0, fwd.cost, bwd.cost)
             flags = np.where(dp.choice == 0, fwd.flags, bwd.flags)
             extras["choice"] = dp.choice.astype(np.int64)
+            extras["iterations_backward"] = bwd.iterations
             log.info("bidirectional: %d frames from the backward pass, %d switches; mean cost fwd %.3g bwd %.3g "
                      "merged %.3g", int(dp.choice.sum()), dp.switches, fwd.cost.mean(), bwd.cost.mean(), cost.mean())
         else:

@@ -7,7 +7,10 @@ For a point ``p`` fixed to joint ``j`` with LOCAL_WORLD_ALIGNED joint Jacobian `
     dn = -[n]x J_ang dq                          (unit normal fixed in the same joint)
 
 This is what ``pin.getFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` returns for a frame at ``p``;
-doing it by offsets avoids one Pinocchio call per point.
+doing it by offsets avoids one Pinocchio call per point.  The ONE implementation of the project
+(:mod:`umr_pin.retarget.points` calls it): ``[a]x B`` is a batched matmul with skew matrices,
+measured 4.8x faster than the earlier row-wise cross product for 456 points on G1
+(0.24 ms vs 1.13 ms for positions, normals and both Jacobians; ``scripts/bench_retarget.py``).
 """
 
 from __future__ import annotations
@@ -16,13 +19,39 @@ import numpy as np
 import pinocchio as pin
 
 
-def _skew_apply(v: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """[v]x J for v (N, 3) and J (N, 3, nv): rows (v_y J_z - v_z J_y, v_z J_x - v_x J_z, v_x J_y - v_y J_x)."""
-    out = np.empty_like(J)
-    out[:, 0] = v[:, 1, None] * J[:, 2] - v[:, 2, None] * J[:, 1]
-    out[:, 1] = v[:, 2, None] * J[:, 0] - v[:, 0, None] * J[:, 2]
-    out[:, 2] = v[:, 0, None] * J[:, 1] - v[:, 1, None] * J[:, 0]
-    return out
+def skew(a: np.ndarray) -> np.ndarray:
+    """Cross-product matrices (N, 3, 3) of vectors (N, 3): ``skew(a)[n] @ b == cross(a[n], b)``."""
+    a = np.asarray(a, dtype=float).reshape(-1, 3)
+    S = np.zeros((len(a), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -a[:, 2], a[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = a[:, 2], -a[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -a[:, 1], a[:, 0]
+    return S
+
+
+def cross_columns(a: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``[a]x B`` for a batch: a (N, 3), B (N, 3, k) -> (N, 3, k) (each column of B crossed by a)."""
+    return skew(a) @ B
+
+
+def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (K, 3, 3) and origins (K, 3) of ``joint_ids`` from ``data.oMi``."""
+    ids = np.asarray(joint_ids).tolist()
+    if not ids:
+        return np.zeros((0, 3, 3)), np.zeros((0, 3))
+    H = np.stack([data.oMi[j].homogeneous for j in ids])
+    return H[:, :3, :3], H[:, :3, 3]
+
+
+def stacked_joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """LOCAL_WORLD_ALIGNED Jacobians of ``joint_ids`` (K,) as (J_lin, J_ang), each (K, 3, nv).
+
+    Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
+    """
+    J = np.empty((len(joint_ids), 6, model.nv))
+    for k, j in enumerate(np.asarray(joint_ids).tolist()):
+        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+    return J[:, :3], J[:, 3:]
 
 
 def joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -34,8 +63,52 @@ def joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> 
         ``(unique_ids (U,), J (U, 6, nv))``.
     """
     uniq = np.unique(np.asarray(joint_ids, dtype=np.int64))
-    J = np.stack([pin.getJointJacobian(model, data, int(j), pin.LOCAL_WORLD_ALIGNED) for j in uniq])
-    return uniq, J
+    J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
+    return uniq, np.concatenate([J_lin, J_ang], axis=1)
+
+
+def point_normal_kinematics(model: pin.Model, data: pin.Data, joint_ids: np.ndarray, local_points: np.ndarray,
+                            local_normals: np.ndarray | None = None):
+    """World positions, normals and both Jacobians of points fixed in joint frames, in one pass.
+
+    Requires ``pin.computeJointJacobians(model, data, q)`` (it also computes ``data.oMi``).
+
+    Args:
+        joint_ids: (N,) parent joint ids.
+        local_points: (N, 3) metres in the joint frames.
+        local_normals: (N, 3) unit normals in the joint frames, or ``None``.
+
+    Returns:
+        ``(p (N, 3), J_p (N, 3, nv), n (N, 3) or None, J_n (N, 3, nv) or None)``.
+    """
+    joint_ids = np.asarray(joint_ids, dtype=np.int64).reshape(-1)
+    c = np.asarray(local_points, dtype=float).reshape(-1, 3)
+    uniq, inv = np.unique(joint_ids, return_inverse=True)
+    R, o = joint_placements(data, uniq)
+    J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
+    Rn, on = R[inv], o[inv]
+    p = (Rn @ c[:, :, None])[:, :, 0] + on
+    Ja = J_ang[inv]
+    Jp = J_lin[inv]
+    Jp -= cross_columns(p - on, Ja)  # in place: each (N, 3, nv) temporary costs page faults
+    if local_normals is None:
+        return p, Jp, None, None
+    m = np.asarray(local_normals, dtype=float).reshape(-1, 3)
+    n = (Rn @ m[:, :, None])[:, :, 0]
+    Jn = cross_columns(n, Ja)
+    np.negative(Jn, out=Jn)
+    return p, Jp, n, Jn
+
+
+def world_point_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Jacobians (N, 3, nv) of WORLD points ``points`` (N, 3) rigidly attached to ``joint_ids`` (N,)
+    (e.g. coal witness points).  Needs ``computeJointJacobians`` on ``data``."""
+    joint_ids = np.asarray(joint_ids, dtype=np.int64).reshape(-1)
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    uniq, inv = np.unique(joint_ids, return_inverse=True)
+    J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
+    _, origins = joint_placements(data, uniq)
+    return J_lin[inv] - cross_columns(points - origins[inv], J_ang[inv])
 
 
 def points_and_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray,
@@ -44,23 +117,13 @@ def points_and_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray
 
     Requires ``pin.computeJointJacobians(model, data, q)`` (it also computes ``data.oMi``).
     """
-    joint_ids = np.asarray(joint_ids, dtype=np.int64)
-    local_points = np.asarray(local_points, dtype=float)
-    uniq, J = joint_jacobians(model, data, joint_ids)
-    inv = np.searchsorted(uniq, joint_ids)
-    R = np.stack([data.oMi[int(j)].rotation for j in uniq])
-    o = np.stack([data.oMi[int(j)].translation for j in uniq])
-    p = np.einsum("nij,nj->ni", R[inv], local_points) + o[inv]
-    Jlin, Jang = J[inv, :3], J[inv, 3:]
-    return p, Jlin - _skew_apply(p - o[inv], Jang)
+    p, Jp, _, _ = point_normal_kinematics(model, data, joint_ids, local_points)
+    return p, Jp
 
 
 def normals_and_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray,
                           local_normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World unit normals (N, 3) and their Jacobians (N, 3, nv); ``local_normals`` in joint frames."""
-    joint_ids = np.asarray(joint_ids, dtype=np.int64)
-    uniq, J = joint_jacobians(model, data, joint_ids)
-    inv = np.searchsorted(uniq, joint_ids)
-    R = np.stack([data.oMi[int(j)].rotation for j in uniq])
-    n = np.einsum("nij,nj->ni", R[inv], np.asarray(local_normals, dtype=float))
-    return n, -_skew_apply(n, J[inv, 3:])
+    local_normals = np.asarray(local_normals, dtype=float)
+    _, _, n, Jn = point_normal_kinematics(model, data, joint_ids, np.zeros_like(local_normals), local_normals)
+    return n, Jn
