@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.retarget.blocks import stack_residuals
-from umr_pin.retarget.collision import CollisionChecker
+from umr_pin.retarget.collision import floor_distances, self_distances
 from umr_pin.retarget.constraints import (
     FloorCollision,
     FloorPoints,
@@ -67,10 +67,19 @@ def best_ms(f, number: int = 20, repeat: int = 7) -> float:
     return min(timeit.repeat(f, number=number, repeat=repeat)) / number * 1e3
 
 
+def _g1():
+    """(RobotModel, its CollisionSet) of the registry G1."""
+    from umr_pin.robot.collision import CollisionSet
+    from umr_pin.robot.model import RobotModel
+
+    robot = RobotModel.load("g1")
+    return robot, CollisionSet(robot)
+
+
 def bench(seed: int = 0) -> dict[str, float]:
     rng = np.random.default_rng(seed)
-    urdf, dirs = g1_paths()
-    model, collision, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
+    robot, cset = _g1()
+    model, collision = robot.model, robot.collision_model
     data = model.createData()
     lim = JointLimits.from_model(model)
     q = pin.neutral(model)
@@ -107,10 +116,10 @@ def bench(seed: int = 0) -> dict[str, float]:
     r, J, _ = assemble()
     out["residual_rows"] = float(len(r))
 
-    checker = CollisionChecker.build(model, collision)
-    out["collision_floor_and_self_0.1m"] = best_ms(lambda: checker.distances(model, data, q, threshold=0.1))
+    out["collision_floor_and_self_0.1m"] = best_ms(lambda: (floor_distances(cset, q, threshold=0.1),
+                                                             self_distances(cset, q, threshold=0.1)))
     floor_pts = FloorPoints(every)
-    cons = [floor_pts, FloorCollision(checker), SelfCollision(checker)]
+    cons = [floor_pts, FloorCollision(cset), SelfCollision(cset)]
     out["constraint_rows_all"] = best_ms(lambda: [c.rows(model, data, q) for c in cons])
     rows = [c.rows(model, data, q) for c in cons]
     out["constraint_rows_count"] = float(sum(len(x) for x in rows))
@@ -144,13 +153,12 @@ def bench_sequence(n_frames: int = 60, seed: int = 0) -> dict[str, float]:
     import time
 
     rng = np.random.default_rng(seed)
-    urdf, dirs = g1_paths()
-    model, collision, _ = pin.buildModelsFromUrdf(urdf, dirs, pin.JointModelFreeFlyer())
+    robot, cset = _g1()
+    model, collision = robot.model, robot.collision_model
     data = model.createData()
     lim = JointLimits.from_model(model)
     sel = surface_points(model, collision, 456, rng)
     every = surface_points(model, collision, 4096, rng)
-    checker = CollisionChecker.build(model, collision)
     q0 = pin.neutral(model)
     amp = rng.uniform(0.1, 0.5, model.nq - 7)
     phase = rng.uniform(0, 2 * np.pi, model.nq - 7)
@@ -165,7 +173,7 @@ def bench_sequence(n_frames: int = 60, seed: int = 0) -> dict[str, float]:
     idx = np.arange(len(sel))
     targets = [sel.evaluate(model, data, q) for q in frames]
     solver = FrameSolver(model, lim)
-    cons = [FloorPoints(every), FloorCollision(checker), SelfCollision(checker)]
+    cons = [FloorPoints(every), FloorCollision(cset), SelfCollision(cset)]
     q = q0.copy()
     q[2] = frames[0][2]
     hist: list[np.ndarray] = []

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 
 from umr_pin.errors import ConfigError
-from umr_pin.retarget.collision import CollisionChecker
+from umr_pin.retarget.collision import floor_distances, self_distances
 from umr_pin.retarget.constraints import (
     ConstraintRows,
     FloorCollision,
@@ -20,8 +20,7 @@ from umr_pin.retarget.points import BoundPoints
 
 @pytest.fixture(scope="module")
 def g1(g1_urdf):
-    model, collision, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
-    return model, CollisionChecker.build(model, collision)
+    return pin.buildModelFromUrdf(g1_urdf[0], pin.JointModelFreeFlyer()), None
 
 
 def crouched_q(model, rng, z=0.6):
@@ -81,23 +80,6 @@ def test_floor_points_rows(g1, rng):
     np.testing.assert_allclose(z[idx] + rows.A @ dq, z_new, atol=1e-8)
 
 
-@pytest.mark.parametrize("kind", ["floor", "self"])
-def test_collision_rows_predict_distance_change(g1, rng, kind):
-    model, checker = g1
-    data = model.createData()
-    block = FloorCollision(checker) if kind == "floor" else SelfCollision(checker, max_rows=32)
-    q = crouched_q(model, rng, z=0.55)
-    rows = block.rows(model, data, q)
-    assert 0 < len(rows) <= block.max_rows
-    phi = block.margin - rows.lower
-    assert np.all(np.diff(phi) >= 0) and phi.max() < block.threshold
-    dq = small_step(model, rng)
-    D2 = checker.distances(model, data, pin.integrate(model, q, dq), which=kind)
-    phi2 = D2.phi[np.searchsorted(D2.pair_index, rows.ids)]
-    assert np.abs(phi2 - phi).max() > 1e-6
-    np.testing.assert_allclose(phi + rows.A @ dq, phi2, atol=2e-8)
-
-
 def test_rows_violation():
     rows = ConstraintRows(np.eye(2), np.array([0.0, -np.inf]), np.array([np.inf, 1.0]))
     assert rows.violation(np.array([0.5, 0.5])) == 0.0
@@ -105,29 +87,27 @@ def test_rows_violation():
 
 
 @pytest.fixture(scope="module")
-def g1_robot_set():
+def g1_robot_set(registry_robot):
     from umr_pin.robot.collision import CollisionSet
-    from umr_pin.robot.model import RobotModel
 
-    robot = RobotModel.load("g1")
+    robot = registry_robot("g1")
     return robot, CollisionSet(robot)
 
 
 @pytest.mark.parametrize("kind", ["floor", "self"])
 def test_rows_from_the_robot_collision_set(g1_robot_set, rng, kind):
-    from umr_pin.retarget.collision import CollisionSetDistances
-
     robot, cset = g1_robot_set
     model = robot.model
     data = model.createData()
-    source = CollisionSetDistances(cset, z_floor=0.0)
-    block = FloorCollision(source) if kind == "floor" else SelfCollision(source, max_rows=32)
+    block = FloorCollision(cset) if kind == "floor" else SelfCollision(cset, max_rows=32)
     q = crouched_q(model, rng, z=0.55)
     rows = block.rows(model, data, q)
-    assert len(rows) > 0
+    assert 0 < len(rows) <= block.max_rows
     phi = block.margin - rows.lower
+    assert np.all(np.diff(phi) >= 0) and phi.max() < block.threshold  # closest first, under the threshold
     dq = small_step(model, rng, 1e-3)
-    D2 = source.distances(model, data, pin.integrate(model, q, dq), which=kind)
+    q2 = pin.integrate(model, q, dq)
+    D2 = floor_distances(cset, q2) if kind == "floor" else self_distances(cset, q2, threshold=np.inf)
     lookup = {int(p): v for p, v in zip(D2.pair_index, D2.phi)}
     phi2 = np.array([lookup[int(p)] for p in rows.ids])
     change = phi2 - phi

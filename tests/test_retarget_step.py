@@ -65,18 +65,20 @@ def test_floor_and_limits_hold(g1, scene):
     np.testing.assert_allclose(np.linalg.norm(res.q[3:7]), 1.0, atol=1e-12)
 
 
-def test_sequence_with_collision_rows_keeps_the_warm_start(g1_urdf):
+def test_sequence_with_collision_rows_keeps_the_warm_start(registry_robot):
     # 30 frames of a sinusoidal G1 motion, every block and constraint on, one QP object warm across
     # frames: with ProxSuite's Ruiz preconditioner frozen at the first init this exact sequence had a
-    # warm solve stall at the iteration limit (solve 40); the default settings must not
+    # warm solve stall at the iteration limit (solve 40); the default settings must not.  (Recorded
+    # with the retired CollisionChecker hulls; the robot's CollisionSet now gives the rows.)
     import coal
 
-    from umr_pin.retarget.collision import CollisionChecker
+    from umr_pin.robot.collision import CollisionSet
     from umr_pin.retarget.constraints import FloorCollision, SelfCollision
     from umr_pin.retarget.smoothness import AccelerationSmoothness
 
     rng = np.random.default_rng(0)
-    model, collision, _ = pin.buildModelsFromUrdf(*g1_urdf, pin.JointModelFreeFlyer())
+    robot = registry_robot("g1")
+    model, collision = robot.model, robot.collision_model
     data = model.createData()
     lim = JointLimits.from_model(model)
 
@@ -96,7 +98,7 @@ def test_sequence_with_collision_rows_keeps_the_warm_start(g1_urdf):
         return BoundPoints(joints[pick], pos[pick], rng.normal(size=(n, 3)))
 
     sel, every = hull_points(456), hull_points(4096)
-    checker = CollisionChecker.build(model, collision)
+    cset = CollisionSet(robot)
     q0 = pin.neutral(model)
     amp, phase = rng.uniform(0.1, 0.5, model.nq - 7), rng.uniform(0, 2 * np.pi, model.nq - 7)
     frames = []
@@ -108,7 +110,7 @@ def test_sequence_with_collision_rows_keeps_the_warm_start(g1_urdf):
         q[2] = 0.79 - min(0.0, every.positions(data)[:, 2].min() - 0.79)
         frames.append(q)
     solver = FrameSolver(model, lim)
-    cons = [FloorPoints(every), FloorCollision(checker), SelfCollision(checker)]
+    cons = [FloorPoints(every), FloorCollision(cset), SelfCollision(cset)]
     q = q0.copy()
     q[2] = frames[0][2]
     hist, errors, flags = [], [], 0

@@ -9,12 +9,7 @@ respect to the tangent of ``pin.integrate``, every residual row scaled by sqrt(c
 """
 
 from umr_pin.retarget.blocks import ResidualBlock, stack_residuals
-from umr_pin.retarget.collision import (
-                                        CollisionChecker,
-                                        CollisionSetDistances,
-                                        Distances,
-                                        convex_hull_geometry,
-)
+from umr_pin.retarget.collision import Distances, floor_distances, self_distances
 from umr_pin.retarget.constraints import (
                                         ConstraintRows,
                                         FloorCollision,
@@ -60,8 +55,6 @@ __all__ = [
                                         "AccelerationSmoothness",
                                         "AnchorTracker",
                                         "BoundPoints",
-                                        "CollisionChecker",
-                                        "CollisionSetDistances",
                                         "ConstraintRows",
                                         "DPResult",
                                         "DPSettings",
@@ -85,11 +78,12 @@ __all__ = [
                                         "StepQP",
                                         "StepResult",
                                         "VelocitySmoothness",
-                                        "convex_hull_geometry",
                                         "dof_weights",
                                         "filter_trajectory",
+                                        "floor_distances",
                                         "merge_bidirectional",
                                         "select_trajectory",
+                                        "self_distances",
                                         "smooth_columns",
                                         "smooth_rotations",
                                         "stack_residuals",

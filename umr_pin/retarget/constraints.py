@@ -12,7 +12,7 @@ FloorCollision (convex collision geometry vs the floor half-space, coal witness 
     phi_k + n_k^T (J_w2 - J_w1) dq >= margin          (for pairs with phi_k < threshold)
 SelfCollision (convex hulls of non-adjacent links, same row form, pairs with phi_k < threshold).
 
-``phi`` is coal's signed distance (see :mod:`umr_pin.retarget.collision`).
+``phi`` is coal's signed distance over the robot's CollisionSet (see :mod:`umr_pin.retarget.collision`).
 """
 
 from __future__ import annotations
@@ -25,11 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import ConfigError, InputError
-from umr_pin.retarget.collision import (
-    CollisionChecker,
-    CollisionSetDistances,
-    Distances,
-)
+from umr_pin.retarget.collision import Distances, floor_distances, self_distances
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 log = logging.getLogger(__name__)
@@ -203,14 +199,16 @@ class FloorCollision:
     """Convex collision geometry stays above the floor: phi + dphi >= margin.
 
     Attributes:
-        checker: a :class:`CollisionChecker` built with ``floor=True`` (its ``z_floor`` is the floor),
-            or a :class:`~umr_pin.retarget.collision.CollisionSetDistances` over a robot's collision set.
+        collision_set: the robot's :class:`~umr_pin.robot.collision.CollisionSet` (it keeps its own
+            workspace: one per thread).
+        z_floor: floor height, metres.
         margin: metres (0: touching allowed, no penetration).
-        threshold: pairs with phi below it get a row (metres).
+        threshold: objects with phi below it get a row (metres).
         max_rows: at most this many rows (the closest).
     """
 
-    checker: CollisionChecker | CollisionSetDistances = field(repr=False)
+    collision_set: object = field(repr=False)
+    z_floor: float = 0.0
     margin: float = 0.0
     threshold: float = COLLISION_THRESHOLD
     max_rows: int = 64
@@ -219,23 +217,23 @@ class FloorCollision:
              kin: PointKinematics | None = None) -> ConstraintRows:
         """Rows at q (runs ``computeJointJacobians``)."""
         pin.computeJointJacobians(model, data, q)
-        D = self.checker.distances(model, data, q, threshold=self.threshold, which="floor")
+        D = floor_distances(self.collision_set, q, self.z_floor, self.threshold)
         return _distance_rows(model, data, D, self.margin, self.max_rows, "floor_collision")
 
 
 @dataclass(frozen=True)
 class SelfCollision:
-    """Non-adjacent links' convex hulls keep apart: phi + n^T (J_w2 - J_w1) dq >= margin.
+    """Non-adjacent links' convex objects keep apart: phi + n^T (J_w2 - J_w1) dq >= margin.
 
     Attributes:
-        checker: a :class:`CollisionChecker` built with ``self_collision=True``, or a
-            :class:`~umr_pin.retarget.collision.CollisionSetDistances`.
+        collision_set: the robot's :class:`~umr_pin.robot.collision.CollisionSet` (its pairs exclude
+            adjacent links, registry exclusions and pairs touching at the T-pose).
         margin: metres (reference -0.001).
         threshold: candidate distance (metres).
         max_rows: at most this many rows (the closest pairs).
     """
 
-    checker: CollisionChecker | CollisionSetDistances = field(repr=False)
+    collision_set: object = field(repr=False)
     margin: float = SELF_COLLISION_MARGIN
     threshold: float = COLLISION_THRESHOLD
     max_rows: int = 64
@@ -244,5 +242,5 @@ class SelfCollision:
              kin: PointKinematics | None = None) -> ConstraintRows:
         """Rows at q (runs ``computeJointJacobians``)."""
         pin.computeJointJacobians(model, data, q)
-        D = self.checker.distances(model, data, q, threshold=self.threshold, which="self")
+        D = self_distances(self.collision_set, q, self.threshold)
         return _distance_rows(model, data, D, self.margin, self.max_rows, "self_collision")

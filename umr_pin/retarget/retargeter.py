@@ -140,10 +140,13 @@ class Retargeter:
         settings: :class:`~umr_pin.retarget.settings.RetargetSettings`.
         collision_set: a prebuilt :class:`~umr_pin.robot.collision.CollisionSet` (built here when
             floor or self-collision is on and none is given).
+        scene: optional :class:`~umr_pin.scene.Scene` (source size): adds the environment contact
+            map and robot-scene penetration rows of :mod:`.environment` to every frame.
+        environment: settings of those blocks (:class:`~.environment.EnvironmentSettings`).
     """
 
     def __init__(self, robot, correspondence, settings: RetargetSettings | None = None,
-                 collision_set=None) -> None:
+                 collision_set=None, scene=None, environment=None) -> None:
         corr = correspondence
         settings = settings or RetargetSettings()
         if hasattr(corr, "check_robot"):
@@ -180,6 +183,8 @@ class Retargeter:
         self._robot_pelvis_offset = np.asarray(corr.robot_points, float)[mask].mean(axis=0) - self._tpose[:3]
         self._stream: tuple[TargetMap, _PassState] | None = None
         self._vdata = model.createData()  # workspace of violations()
+        self.scene, self.environment = scene, environment
+        self._scene_terms = None  # SceneTerms of the current run (scaled about its centre)
 
     # --------------------------------------------------------------------------------- building
     def _constraints(self, collision_set) -> list:
@@ -188,16 +193,14 @@ class Retargeter:
         if c.floor_points:
             out.append(FloorPoints(self.all_points, c.z_floor, c.floor_band, c.floor_max_rows))
         if c.floor_collision or c.self_collision:
-            from umr_pin.retarget.collision import CollisionSetDistances
             from umr_pin.robot.collision import CollisionSet
 
             cs = collision_set if collision_set is not None else CollisionSet(self.robot)
             self.collision_set = cs
-            dist = CollisionSetDistances(cs, c.z_floor)
             if c.floor_collision:
-                out.append(FloorCollision(dist, c.floor_margin, c.collision_threshold, c.collision_max_rows))
+                out.append(FloorCollision(cs, c.z_floor, c.floor_margin, c.collision_threshold, c.collision_max_rows))
             if c.self_collision:
-                out.append(SelfCollision(dist, c.self_margin, c.collision_threshold, c.collision_max_rows))
+                out.append(SelfCollision(cs, c.self_margin, c.collision_threshold, c.collision_max_rows))
         return out
 
     def target_map(self, motion) -> TargetMap:
@@ -221,8 +224,8 @@ class Retargeter:
         return q
 
     # ------------------------------------------------------------------------------------ frames
-    def _frame(self, state: _PassState, tg: FrameTargets, t: int) -> FrameResult:
-        """Solve one frame (index ``t`` inside the chunk targets ``tg``)."""
+    def _frame(self, state: _PassState, tg: FrameTargets, t: int, frame_id: int | None = None) -> FrameResult:
+        """Solve one frame (index ``t`` inside the chunk targets ``tg``; ``frame_id``: motion frame, for the scene)."""
         st, pts = self.settings, self.points
         c = st.contacts
         target_p, target_n = tg.points[t], tg.normals[t]
@@ -259,6 +262,10 @@ class Retargeter:
             constraints = self._cached_constraints
             for c in constraints:
                 c.reset()
+        env = self._scene_terms
+        if env is not None and frame_id is not None:
+            blocks += env.residuals(frame_id, target_p)
+            constraints = list(constraints) + env.constraints(frame_id)
         res = state.solver.solve(q_init, blocks, constraints, points=pts, first=first)
         if first and c.anchors:  # seed the anchors at the solved pose, not at the rough start
             kin = state.solver.kinematics(res.q, pts)
@@ -278,7 +285,7 @@ class Retargeter:
             rows = order[s:s + cs]
             tg = tmap.chunk(motion.vertices(ids[rows]))
             for k, row in enumerate(rows.tolist()):
-                r = self._frame(state, tg, k)
+                r = self._frame(state, tg, k, int(ids[row]))
                 Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
             done += len(rows)
             if progress:
@@ -335,6 +342,15 @@ class Retargeter:
         tmap = self.target_map(motion)
         tmap.set_centre(motion.vertices(ids[:1])[0])
         st = self.settings
+        if self.scene is not None:
+            from umr_pin.retarget.environment import EnvironmentSettings, SceneTerms
+            from umr_pin.robot.collision import CollisionSet
+
+            self.scene.check_frames(motion.n_frames, "Retargeter.run scene")
+            if self.collision_set is None:
+                self.collision_set = CollisionSet(self.robot)
+            self._scene_terms = SceneTerms(self.scene, float(self.corr.scale), tmap.centre, self.collision_set,
+                                           self.points, self.environment or EnvironmentSettings())
         fwd = self._pass(motion, tmap, ids, False, progress)
         extras: dict[str, np.ndarray] = {"iterations": fwd.iterations}
         if st.mode == "bidirectional":

@@ -272,8 +272,20 @@ class CollisionSet:
         pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
                                      np.asarray(q, dtype=float))
 
-    def floor_distances(self, q: np.ndarray, floor_z: float = 0.0, update: bool = True) -> FloorDistances:
-        """Signed distance of every object to the horizontal floor ``z = floor_z`` at ``q``.
+    def world_spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding spheres (centres (n, 3) world, radii (n,)) at the placements of the last :meth:`update`."""
+        H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
+        return np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3], self._radii
+
+    def floor_candidates(self, floor_z: float = 0.0, threshold: float = np.inf) -> np.ndarray:
+        """Objects whose bounding sphere reaches below ``floor_z + threshold`` (a broad phase; the
+        placements of the last :meth:`update`)."""
+        c, r = self.world_spheres()
+        return np.flatnonzero(c[:, 2] - r < floor_z + threshold)
+
+    def floor_distances(self, q: np.ndarray, floor_z: float = 0.0, update: bool = True,
+                        objects: np.ndarray | None = None) -> FloorDistances:
+        """Signed distance of every object (or of ``objects``) to the horizontal floor ``z = floor_z`` at ``q``.
 
         ``phi_k = min_{x in object k} x_z - floor_z`` (coal against a half-space), witness = the
         object's lowest point.  Pass ``update=False`` after :meth:`update` with the same ``q``.
@@ -281,22 +293,21 @@ class CollisionSet:
         if update:
             self.update(q)
         gm, gd, results = self.geometry_model, self.geometry_data, self._results
-        n = self.n_objects
-        phi = np.empty(n)
-        pts = np.empty((n, 3))
-        for k in range(n):
+        ids = np.arange(self.n_objects) if objects is None else np.asarray(objects, dtype=np.int64)
+        phi = np.empty(len(ids))
+        pts = np.empty((len(ids), 3))
+        for i, k in enumerate(ids.tolist()):
             pin.computeDistance(gm, gd, k)
             res = results[k]
-            phi[k] = res.min_distance
-            pts[k] = res.getNearestPoint1()
-        return FloorDistances(phi - floor_z, pts, self.joint_ids.copy())
+            phi[i] = res.min_distance
+            pts[i] = res.getNearestPoint1()
+        return FloorDistances(phi - floor_z, pts, self.joint_ids[ids])
 
     def self_distances(self, q: np.ndarray, threshold: float = SELF_THRESHOLD, update: bool = True) -> SelfDistances:
         """Signed distances of the checked pairs whose bounding spheres are within ``threshold`` (m) at ``q``."""
         if update:
             self.update(q)
-        H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
-        c = np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3]
+        c, _ = self.world_spheres()
         a, b = self.pairs[:, 0], self.pairs[:, 1]
         gap = np.linalg.norm(c[a] - c[b], axis=1) - self._radii[a] - self._radii[b]
         want = gap < threshold
