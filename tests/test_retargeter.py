@@ -161,3 +161,32 @@ def test_settings_change_the_solver(scene):
     s = dataclasses.replace(RetargetSettings(), contacts=dataclasses.replace(RetargetSettings().contacts, anchors=False))
     rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
     assert rt.run(scene.motion, frames=np.arange(3), progress=False).settings["contacts"]["anchors"] is False
+
+
+def test_demo_end_to_end_respects_floor_limits_and_self_collision(registry_robot, tmp_path):
+    """Stage I (small and fast) + Stage II on the built-in demo for G1, checked with the evaluator."""
+    from umr_pin.correspondence.build import build_correspondence
+    from umr_pin.correspondence.train import TrainSettings
+    from umr_pin.evaluate.floor import floor_penetration
+    from umr_pin.evaluate.geometry import hull_points
+    from umr_pin.evaluate.limits import limit_violations
+    from umr_pin.evaluate.self_collision import self_penetration
+    from umr_pin.sources.demo import demo_motion
+
+    robot = registry_robot("g1")
+    motion = demo_motion()
+    small = dataclasses.replace(TrainSettings.fast(), num_points=1024, steps=40)
+    corr = build_correspondence(robot, motion, small, cache_dir=tmp_path, progress=False)
+    rt = Retargeter(robot, corr, RetargetSettings())
+    frames = np.arange(0, motion.n_frames, 2)
+    res = rt.run(motion, frames=frames, progress=False)
+    assert len(rt.selection) > 300 and rt.mapper.enabled  # segmented: per-segment selection, self-contact on
+    assert limit_violations(res.qpos[:, 7:], robot.lower, robot.upper, robot.joint_names)["count"] == 0
+    hp = hull_points(robot)
+    data = robot.model.createData()
+    lowest = np.array([hp.world(robot.model, data, q)[:, 2].min() for q in res.qpos])
+    assert floor_penetration(lowest)["max_depth"] <= 0.002
+    assert self_penetration(robot, res.qpos, checker=rt.collision_set)["max_depth"] <= 0.005
+    # it follows the source: the root travels with the scaled pelvis
+    travel = np.linalg.norm(res.qpos[-1, :2] - res.qpos[0, :2])
+    assert np.isfinite(res.frame_cost).all() and travel > 0.05
