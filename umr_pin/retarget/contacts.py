@@ -115,7 +115,7 @@ class SelfContactMapper:
         # allowed segment pairs (label a < label b, not adjacent): the upper block triangle
         self._allowed_seg = (~A[np.ix_(L, L)]) & (L[:, None] < L[None, :])
         # 0 where a pair is allowed, inf elsewhere: one add per frame masks the distance matrix
-        self._penalty = np.where(self._allowed_seg[pos[:, None], pos[None, :]], 0.0, np.inf)
+        self._penalty = np.where(self._allowed_seg[pos[:, None], pos[None, :]], 0.0, np.inf).astype(np.float32)
         self._rank_from_top = (self.k - np.arange(self.k))[:, None]  # first index wins a max
 
     def empty(self) -> SelfContactMap:
@@ -127,8 +127,10 @@ class SelfContactMapper:
             return self.empty()
         st = self.settings
         P = np.asarray(points, dtype=float)[self._order]
-        sq = np.einsum("ij,ij->i", P, P)
-        D2 = P @ P.T
+        # float32 distance matrix (half the memory traffic; 1e-7 relative is far below contact scales)
+        P32 = P.astype(np.float32)
+        sq = np.einsum("ij,ij->i", P32, P32)
+        D2 = P32 @ P32.T
         D2 *= -2.0
         D2 += sq[:, None]
         D2 += sq[None, :]
@@ -160,14 +162,13 @@ class SelfContactMapper:
         A_ = np.concatenate([ia, ca])
         B_ = np.concatenate([ib, cb])
         W = np.concatenate([w, cw])
-        Dd = np.sqrt(np.concatenate([d2, cd]))
         key = A_ * self.k + B_
         srt = np.lexsort((-W, key))
         _, first = np.unique(key[srt], return_index=True)
         sel = srt[first]
         a_orig, b_orig = self._order[A_[sel]], self._order[B_[sel]]
         diff = P[A_[sel]] - P[B_[sel]]
-        d = Dd[sel]
+        d = np.linalg.norm(diff, axis=1)
         dirs = diff / np.maximum(d, 1e-12)[:, None]
         dirs[d < 1e-12] = 0.0
         return SelfContactMap(np.stack([a_orig, b_orig], axis=1), d, W[sel], dirs)

@@ -69,6 +69,10 @@ class SelfContactPairs:
             object.__setattr__(self, "source_directions",
                                check_array(name, "source_directions", self.source_directions, (P, 3)))
         object.__setattr__(self, "_w", float(self.cost) * self.weights)
+        uniq, inv = np.unique(pairs.reshape(-1), return_inverse=True)  # once, not per linearisation
+        object.__setattr__(self, "_uniq", uniq)
+        object.__setattr__(self, "_ia", inv.reshape(-1, 2)[:, 0].copy())
+        object.__setattr__(self, "_ib", inv.reshape(-1, 2)[:, 1].copy())
 
     def active(self, distances: np.ndarray) -> np.ndarray:
         """(P,) bool: which pairs contribute at robot distances ``distances`` (P,)."""
@@ -81,10 +85,12 @@ class SelfContactPairs:
         P = len(self.pairs)
         if P == 0:
             return np.zeros(0), np.zeros((0, model.nv))
-        uniq, inv = np.unique(self.pairs.reshape(-1), return_inverse=True)
-        k = point_rows(self.points, uniq, model, data, q, kin)
-        ia, ib = inv.reshape(-1, 2).T
-        diff = k.positions[ia] - k.positions[ib]
+        if kin is not None and kin.points is self.points:  # shared kinematics: gather the pairs directly
+            pos, Jp, ia, ib = kin.positions, kin.Jp, self.pairs[:, 0], self.pairs[:, 1]
+        else:
+            k = point_rows(self.points, self._uniq, model, data, q, kin)
+            pos, Jp, ia, ib = k.positions, k.Jp, self._ia, self._ib
+        diff = pos[ia] - pos[ib]
         d = np.linalg.norm(diff, axis=1)
         u = diff / np.maximum(d, _COINCIDENT)[:, None]
         coincident = d < _COINCIDENT
@@ -93,5 +99,7 @@ class SelfContactPairs:
             u[coincident] = fallback
         s = np.sqrt(self._w) * self.active(d)
         r = s * (d - self.source_distances)
-        J = s[:, None] * np.einsum("pi,pin->pn", u, k.Jp[ia] - k.Jp[ib])
+        su = s[:, None] * u
+        J = np.einsum("pi,pin->pn", su, Jp[ia])
+        J -= np.einsum("pi,pin->pn", su, Jp[ib])
         return r, J
