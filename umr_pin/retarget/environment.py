@@ -268,3 +268,53 @@ class EnvironmentCollision:
 
 __all__ = ["ENV_COST", "ENV_MAX_ROWS", "ENV_THRESHOLD", "MAX_POINTS", "SNAP", "TAU_C", "EnvironmentCollision",
            "EnvironmentContact", "EnvironmentMap", "EnvironmentSettings", "environment_map"]
+
+
+class SceneTerms:
+    """The environment blocks of one run: the scene in robot size, its samples and convex parts.
+
+    The scene is scaled with the targets' map ``x -> centre + scale (x - centre)``
+    (:mod:`umr_pin.retarget.targets`), decomposed into convex parts (when not already) and sampled
+    (1024 points per object).  Per frame, :meth:`residuals` gives the contact-map block of the
+    source points and :meth:`constraints` the penetration rows.
+
+    Args:
+        scene: the :class:`~umr_pin.scene.Scene` in source size.
+        scale, centre: the human-to-robot map of the targets.
+        collision_set: the robot's :class:`~umr_pin.robot.collision.CollisionSet`.
+        points: the bound points paired with the source points passed to :meth:`residuals`.
+        settings: :class:`EnvironmentSettings`.
+    """
+
+    def __init__(self, scene, scale: float, centre: np.ndarray, collision_set, points: BoundPoints,
+                 settings: EnvironmentSettings = EnvironmentSettings()) -> None:
+        from umr_pin.scene.decompose import with_convex_parts
+        from umr_pin.scene.geometry import SceneGeometry
+        from umr_pin.scene.sampling import sample_scene
+
+        self.scene = with_convex_parts(scene).scaled(scale, centre)
+        self.samples = sample_scene(self.scene)
+        self.geometry = SceneGeometry.build(self.scene)
+        self.collision_set, self.points, self.settings = collision_set, points, settings
+        self._tree = cKDTree(self.samples.world(0)) if self.scene.n_frames is None else None
+
+    def contact_map(self, frame_id: int, source_points: np.ndarray) -> EnvironmentMap:
+        """The contact map of robot-size source points (K, 3) at scene frame ``frame_id``."""
+        env = self.samples.world(frame_id)
+        return environment_map(source_points, env, self.settings, self._tree)
+
+    def residuals(self, frame_id: int, source_points: np.ndarray) -> list:
+        """[EnvironmentContact] of the active contacts (empty list when none or cost 0)."""
+        if self.settings.cost <= 0:
+            return []
+        m = self.contact_map(frame_id, source_points)
+        return [EnvironmentContact.from_map(self.points, m, self.settings.cost)] if len(m) else []
+
+    def constraints(self, frame_id: int) -> list:
+        """[EnvironmentCollision] at scene frame ``frame_id``."""
+        st = self.settings
+        return [EnvironmentCollision(self.collision_set, self.geometry.at(frame_id), st.margin, st.threshold,
+                                     st.max_rows)]
+
+
+__all__ += ["SceneTerms"]

@@ -10,7 +10,7 @@ the box top), so the root height is
 (with no foot in stance, interpolated).  Scenes are placed from the authored motion, so the contact
 is exact in the source:
 
-``step_box``  (4.8 s) the right foot steps onto a 0.2 m box, the left joins, both stand on it, then
+``step_box``  (4.8 s) the right foot steps onto a 0.15 m box, the left joins, both stand on it, then
     the body steps back down backwards (left first).  The box spans the on-box footprints (5 cm margin).
 ``sit_box``   (4.0 s) standing in front of a box, the body sits down on it and stands up again.  The
     box top is the lowest buttock/thigh point above it in the sitting pose; it reaches from 0.3 m
@@ -53,7 +53,9 @@ from umr_pin.sources.segments import INDEX
 #: Frames per second of the demos.
 FPS = 30.0
 #: Height of the step box (m, human size).
-STEP_HEIGHT = 0.2
+STEP_HEIGHT = 0.15
+#: Time stretch of ``step_box`` (1: 4.8 s).
+STEP_PACE = 1.0
 #: Margin of the step box around the on-box footprints (m).
 FOOT_MARGIN = 0.05
 #: Size of the carried box along the heading and vertically (m).
@@ -185,17 +187,17 @@ def _box_object(name: str, lo: np.ndarray, hi: np.ndarray) -> SceneObject:
 
 
 # ---------------------------------------------------------------------------------------- demos
-def step_box(body: AnnyBody) -> InteractionDemo:
-    """Step onto a box and back down (see the module docstring)."""
-    H = STEP_HEIGHT
-    up = _step_key(body, 1.2, H)
-    keys = [_stand(0.0), _stand(0.5), _swing(0.85, True, 60.0, 110.0), up,
-            _swing(1.55, False, 65.0, 120.0), _stand(1.9), _stand(2.8),
-            _swing(3.15, False, 55.0, 110.0), Key(3.5, 0.0, up.pose),
-            _swing(3.85, True, 60.0, 110.0), _stand(4.2), _stand(4.8)]
-    spans = {"Left": ((0.0, 1.2, 0.0), (1.9, 2.8, H), (3.5, 4.8, 0.0)),
-             "Right": ((0.0, 0.5, 0.0), (1.2, 3.5, H), (4.2, 4.8, 0.0))}
-    L, p, feet, times = _author(body, keys, spans, 4.8)
+def step_box(body: AnnyBody, pace: float = STEP_PACE) -> InteractionDemo:
+    """Step onto a box and back down (see the module docstring); ``pace`` stretches the timing."""
+    H, k = STEP_HEIGHT, float(pace)
+    up = _step_key(body, 1.2 * k, H)
+    keys = [_stand(0.0), _stand(0.5 * k), _swing(0.85 * k, True, 60.0, 110.0), up,
+            _swing(1.55 * k, False, 65.0, 120.0), _stand(1.9 * k), _stand(2.8 * k),
+            _swing(3.15 * k, False, 55.0, 110.0), Key(3.5 * k, 0.0, up.pose),
+            _swing(3.85 * k, True, 60.0, 110.0), _stand(4.2 * k), _stand(4.8 * k)]
+    spans = {"Left": ((0.0, 1.2 * k, 0.0), (1.9 * k, 2.8 * k, H), (3.5 * k, 4.8 * k, 0.0)),
+             "Right": ((0.0, 0.5 * k, 0.0), (1.2 * k, 3.5 * k, H), (4.2 * k, 4.8 * k, 0.0))}
+    L, p, feet, times = _author(body, keys, spans, 4.8 * k)
     # the box spans the on-box footprints
     on_box = {s: feet[s][0] & (feet[s][2] > 0) for s in feet}
     foot_xy = []
