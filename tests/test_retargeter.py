@@ -190,3 +190,15 @@ def test_demo_end_to_end_respects_floor_limits_and_self_collision(registry_robot
     # it follows the source: the root travels with the scaled pelvis
     travel = np.linalg.norm(res.qpos[-1, :2] - res.qpos[0, :2])
     assert np.isfinite(res.frame_cost).all() and travel > 0.05
+
+
+def test_a_broken_source_frame_is_held_and_flagged(scene):
+    bad = scene.mesh[:6].copy()
+    bad[3, :10] = np.nan
+    motion = SurfaceMotion(template=scene.motion.template, faces=scene.motion.faces, segments=None, fps=30.0,
+                           n_frames=6, pose_fn=lambda ids: bad[ids])
+    s = RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False))
+    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs).run(motion, progress=False)
+    assert res.frame_flags[3] & 1 and not (res.frame_flags[[2, 4]] & 1).any()
+    assert np.array_equal(res.qpos[3], res.qpos[2]) and np.isfinite(res.qpos).all()
+    assert _errors(SimpleNamespace(**{**vars(scene), "Q": scene.Q[[5]]}), res.qpos[[5]])[1] < 0.01

@@ -59,6 +59,7 @@ from umr_pin.retarget.dp import merge_bidirectional
 from umr_pin.retarget.filter import filter_trajectory
 from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact
 from umr_pin.retarget.points import BoundPoints
+from umr_pin.retarget.qp import FLAG_FALLBACK
 from umr_pin.retarget.selection import Selection, select_points
 from umr_pin.retarget.self_contact import SelfContactPairs
 from umr_pin.retarget.settings import RetargetSettings
@@ -230,6 +231,9 @@ class Retargeter:
         c = st.contacts
         target_p, target_n = tg.points[t], tg.normals[t]
         first = state.q_prev is None
+        if not (np.isfinite(target_p).all() and np.isfinite(target_n).all() and np.isfinite(tg.lowest[t])
+                and np.isfinite(tg.pelvis[t]).all() and np.isfinite(tg.left[t]).all()):
+            return self._hold(state)
         q_init = self.initial_q(tg.pelvis[t], tg.left[t]) if first else state.q_prev
         blocks: list = []
         if len(self._idx_p):
@@ -260,8 +264,8 @@ class Retargeter:
             constraints = self.constraints
         else:
             constraints = self._cached_constraints
-            for c in constraints:
-                c.reset()
+            for block in constraints:
+                block.reset()
         env = self._scene_terms
         if env is not None and frame_id is not None:
             blocks += env.residuals(frame_id, target_p)
@@ -272,6 +276,16 @@ class Retargeter:
             state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index])
         state.q_prev2, state.q_prev = state.q_prev, res.q
         return res
+
+    def _hold(self, state: _PassState) -> FrameResult:
+        """A frame whose source is not finite (NaN / inf vertices): keep the previous pose (the
+        correspondence T-pose before the first solved frame), flag it (1) and give it cost 0 so it
+        does not steer the bidirectional selection."""
+        log.warning("a source frame has non-finite vertices; holding the previous pose (flag 1)")
+        q = self._tpose.copy() if state.q_prev is None else state.q_prev.copy()
+        if state.q_prev is not None:
+            state.q_prev2, state.q_prev = state.q_prev, q
+        return FrameResult(q, 0.0, FLAG_FALLBACK, 0, 0)
 
     def _pass(self, motion, tmap: TargetMap, ids: np.ndarray, reverse: bool, progress: bool) -> PassResult:
         T = len(ids)
