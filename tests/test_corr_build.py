@@ -191,6 +191,11 @@ def test_cache_reuse_invalidation_and_determinism(built, icub, anny, monkeypatch
     seeded = build_correspondence(icub, anny, dataclasses.replace(SMALL, seed=1), cache_dir=folder,
                                   progress=False)
     assert seeded.key != c.key and not np.array_equal(seeded.robot_local_points, c.robot_local_points)
+    # The centring is part of the key too; an unknown one is refused.
+    mid = build_correspondence(icub, anny, SMALL, cache_dir=folder, progress=False, centre="mid-height")
+    assert mid.key not in (c.key, seeded.key) and mid.quality["centre"] == "mid-height"
+    with pytest.raises(InputError, match="centre"):
+        build_correspondence(icub, anny, SMALL, cache_dir=folder, progress=False, centre="navel")
 
 
 def test_command_end_to_end(built, tmp_path, capsys):

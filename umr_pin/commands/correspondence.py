@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also write the quality report here (it is always written next to the cache)")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="folder of the correspondence cache (default: cache_dir()/correspondence, see umr_pin.paths)")
+    p.add_argument("--centre", default="pelvis", choices=("pelvis", "mid-height"),
+                   help="vertical centre of the canonical frame (default pelvis; mid-height places feet better, "
+                        "see umr_pin.correspondence.build)")
     p.add_argument("--points", type=int, default=None, metavar="N",
                    help="correspondence points N (default 4096)")
     p.add_argument("--steps", type=int, default=None, metavar="S",
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     path = cache_path(robot.id, template_hash(*template_arrays(template)), args.cache_dir)
     before = path.stat().st_mtime_ns if path.is_file() else None
     corr = build_correspondence(robot, template, settings, cache_dir=args.cache_dir, force=args.force,
-                                progress=True)
+                                progress=True, centre=args.centre)
     reused = before is not None and path.stat().st_mtime_ns == before
     report = dict(corr.quality, cache_path=str(path), cache_key=corr.key, source=str(args.source))
     text = json.dumps(report, indent=2, sort_keys=True) + "\n"

@@ -18,10 +18,25 @@
    :func:`umr_pin.robot.surface.corner_smoothed_normals`. Human points are the samples themselves
    (exactly on their template triangle). Pair i shares the human point's segment label.
 
+Centring (measured Anny -> robot, N = 4096, :meth:`TrainSettings.fast`; "distal" = share of foot
+points beyond the ankle, :func:`~.quality.semantic_joint_sets` with ``distal=True``). Both clouds
+are divided by their own height, so only the vertical centre decides which heights meet before
+training. The robots' pelvis joint sits higher than the human's hips (z / height: G1 0.60, Talos
+0.62, iCub 0.57, GR1T2 0.56 against Anny's hips-segment mean 0.51), so with ``centre="pelvis"`` the
+human feet start on the robot shins, and training only partly moves them: every checked segment of
+the 95 % criterion (feet beyond the knee) is at 1.00 on G1, Talos, iCub and GR1T2, but distal feet are
+only 0.59 / 0.63 (G1), 0.54 / 0.52 (Talos), 0.73 / 0.72 (GR1T2). ``centre="mid-height"`` (the middle
+of each body's z extent, so floor meets floor and top meets top) gives distal feet 0.93 / 0.95,
+0.95 / 0.95, 0.89 / 0.90, iCub 0.97 / 0.95 and a lower Chamfer, but the head drops to 0.944 (Talos)
+and 0.939 (GR1T2), below the 95 % criterion; centring at the hip joints instead gives Talos feet 1.00
+but head 0.61. ``"pelvis"`` (what the spec prescribes) stays the default; ``"mid-height"`` is the
+option when foot placement matters more than the head. An edge weight of 1.0 instead of 0.4 also
+raises distal feet (G1 pelvis: 0.73 / 0.73, same Chamfer) but not enough to change the default.
+
 Cache. One file per (source template, robot): ``cache_dir()/correspondence/<robot>_<template hash>.npz``
 (:func:`cache_path`). Its key (:func:`~.cache.cache_key`) covers the template vertices, faces and
 labels, the component filter, the robot description + mesh hash, the T-pose, N, both samplings,
-the training settings and the torch version (plus the format version). The key is stored inside and
+the training settings, the centring and the torch version (plus the format version). The key is stored inside and
 checked on load: a file built from other inputs is rebuilt and overwritten, ``force=True`` always
 rebuilds. The quality report (:func:`quality_report`) is written next to it as ``.json``.
 
@@ -64,6 +79,14 @@ MIN_COMPONENT_SHARE = 0.01
 WELD_TOLERANCE = 1e-7
 #: Hip height over stature of an adult human (the pelvis of an unsegmented template only).
 HUMAN_PELVIS_HEIGHT = 0.53
+#: Vertical centres of the canonical frame (module docstring, "Centring") and the default.
+CENTRES = ("pelvis", "mid-height")
+CENTRE = "pelvis"
+
+
+def default_settings() -> TrainSettings:
+    """Training settings of :func:`build_correspondence` when none are given: :meth:`TrainSettings.fast`."""
+    return TrainSettings.fast()
 
 
 def _mesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +254,7 @@ def robot_pelvis(robot) -> tuple[int, np.ndarray]:
 
 def build_correspondence(robot, template, settings: TrainSettings | None = None,
                          cache_dir: str | os.PathLike | None = None, force: bool = False,
-                         progress: bool = True) -> Correspondence:
+                         progress: bool = True, centre: str = CENTRE) -> Correspondence:
     """The Stage I correspondence of ``template`` on ``robot``, from the cache when its key matches.
 
     Args:
@@ -242,13 +265,16 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         cache_dir: folder of the cache (default ``cache_dir()/"correspondence"``).
         force: rebuild even when a matching file exists.
         progress: show a progress bar while training.
+        centre: vertical centre of the canonical frame, ``"mid-height"`` or ``"pelvis"`` (module docstring).
 
     Returns:
         the :class:`Correspondence`; its ``quality`` is also written next to the cache as JSON.
     """
     from umr_pin.robot.surface import corner_smoothed_normals, robot_surface
 
-    settings = TrainSettings.fast() if settings is None else settings
+    if centre not in CENTRES:
+        raise InputError(f"build_correspondence: centre must be one of {CENTRES}, got {centre!r}")
+    settings = default_settings() if settings is None else settings
     tv, tf, labels = template_arrays(template)
     t_hash = template_hash(tv, tf, labels)
     tpose = np.asarray(robot.tpose, dtype=float)
@@ -256,7 +282,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
                     robot_hash=robot.description_hash, robot_tpose=tpose, num_points=settings.num_points,
                     human_sampling={"seed": HUMAN_SEED, "oversample": OVERSAMPLE},
                     robot_sampling={"seed": ROBOT_SEED, "sampler": "robot_surface"},
-                    settings=settings, torch=torch.__version__)
+                    settings=settings, centre=centre, torch=torch.__version__)
     path = cache_path(robot.id, t_hash, cache_dir)
     if not force and path.is_file():
         try:
@@ -270,11 +296,13 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
     t0 = time.perf_counter()
     surf = robot_surface(robot, n_points=settings.num_points, seed=ROBOT_SEED)
     surface_seconds = time.perf_counter() - t0
-    pelvis_joint, pelvis = robot_pelvis(robot)
-    raw = build_from_arrays(tv, tf, surf.mesh_vertices, surf.mesh_faces, surf.mesh_joint_ids, surf.points, pelvis,
-                            segment_labels=labels,
-                            human_center=None if labels is not None else _bbox_pelvis(tv),
-                            settings=settings, sample_faces=main_faces(tv, tf), progress=progress)
+    pelvis_joint, robot_c = robot_pelvis(robot)
+    human_c = pelvis_center_from_segments(tv, labels) if labels is not None else _bbox_pelvis(tv)
+    if centre == "mid-height":
+        human_c[2] = 0.5 * (tv[:, 2].min() + tv[:, 2].max())
+        robot_c[2] = 0.5 * (surf.mesh_vertices[:, 2].min() + surf.mesh_vertices[:, 2].max())
+    raw = build_from_arrays(tv, tf, surf.mesh_vertices, surf.mesh_faces, surf.mesh_joint_ids, surf.points, robot_c,
+                            segment_labels=labels, human_center=human_c, settings=settings, sample_faces=main_faces(tv, tf), progress=progress)
     t0 = time.perf_counter()
     faces, bary = raw["robot_faces"], raw["robot_bary"]
     normals = corner_smoothed_normals(surf.mesh_vertices, surf.mesh_faces, faces, bary)
@@ -296,7 +324,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         scale=raw["robot_height"] / raw["human_height"], template_hash=t_hash, robot_hash=robot.description_hash,
         quality={})
     report = quality_report(corr, robot, surf, raw, path)
-    report["pelvis_joint"] = robot.model.names[pelvis_joint]
+    report.update(pelvis_joint=robot.model.names[pelvis_joint], centre=centre)
     corr = Correspondence(**{**{f: getattr(corr, f) for f in corr.__dataclass_fields__}, "quality": report})
     corr.save(path)
     write_text(path.with_suffix(".json"), json.dumps(_finite(report), indent=2, sort_keys=True) + "\n")
