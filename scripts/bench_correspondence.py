@@ -16,6 +16,20 @@ Measured on 2026-12-12 (2 shared cores, load average 5-7, so wall time is about 
   CPU); 150 at 2e-3 0.00665, 1.00 / 0.90 / 0.56 (17 s); 100 at 3e-3 0.00655, 1.00 / 0.83 / 0.60 (11 s);
   60 at 5e-3 0.00969, feet 0.11. Coverage 100 % for all trained runs.
 * build_correspondence Anny -> G1 with TrainSettings.fast(): 20.7 s CPU (49 s wall); cache hit 0.1 s.
+
+Stage I end to end, ``--only stage1`` (:func:`bench_stage1`: ``build_correspondence(robot, AnnyBody)``,
+N = 4096, the default TrainSettings.fast() = 150 steps at lr 2e-3, one thread), 2026-12-12:
+
+* G1, load average 2.3: 25.7 s wall / 23.4 s CPU in all: sampling 4.35 s (the robot exterior
+  surface ~4 s, human FPS 0.2 s), geodesic 0.77 s, training 19.1 s (127 ms a step), binding 1.30 s
+  (exact closest point over 184k exterior faces + joint frames); cache hit 0.07 s. Under load 5-6
+  (other engineers' tests) the same build took 30.1 s (training 21.8 s).
+  Quality: Chamfer 0.00384 of the height, coverage 1.00, semantic (95 % rule) 1.00 for both hands,
+  both feet and the head, no uncovered link; feet beyond the ankle 0.59 / 0.63.
+* Same settings, load 4-6: Talos 37.6 s (training 31.1 s), Chamfer 0.00503; iCub 32.1 s, Chamfer
+  0.00440; GR1T2 89.6 s (load ~6; sampling 15.8 s, training 69.6 s), Chamfer 0.00394. All: coverage
+  1.00, semantic 1.00 for every checked segment, no uncovered link.
+* Centring and schedule variants (feet beyond the ankle, head): see :mod:`umr_pin.correspondence.build`.
 """
 
 from __future__ import annotations
@@ -237,7 +251,7 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--human", action="store_true", help="also train the human (reference batch 2)")
     ap.add_argument("--only", choices=["sampling", "geodesic", "training", "step", "real", "stage1"], default=None)
-    ap.add_argument("--robot", default="g1", help="robot of --only stage1")
+    ap.add_argument("--robot", default="g1", help="robot of --only stage1 (its steps: --steps, default fast's 150)")
     ap.add_argument("--real", default="500@1e-3,100@3e-3", help="schedules steps@lr for --only real")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
