@@ -217,3 +217,29 @@ def test_command_end_to_end(built, tmp_path, capsys):
     assert cmd.run(args) == 0 and "reused" in capsys.readouterr().out
     with pytest.raises(InputError, match="--points"):
         cmd.run(parser.parse_args(["--robot", "icub", "--points", "3"]))
+
+
+def test_unsegmented_source(built, icub, anny):
+    from umr_pin.sources.motion import SurfaceMotion
+
+    c, folder = built
+    bare = SurfaceMotion(template=anny.template, faces=anny.faces, segments=None, fps=30.0, n_frames=1,
+                         pose_fn=lambda ids: np.repeat(anny.template[None], len(ids), axis=0))
+    u = build_correspondence(icub, bare, SMALL, cache_dir=folder, progress=False)
+    assert (u.segments == -1).all() and u.quality["semantic"] == {} and u.quality["semantic_ok"] is None
+    assert u.template_hash != c.template_hash and u.key != c.key
+    assert u.human_height == pytest.approx(c.human_height)
+
+
+def test_command_bvh_source_uses_the_anny_template(shared_data, tmp_path, capsys):
+    from umr_pin.commands import correspondence as cmd
+
+    parser = argparse.ArgumentParser()
+    cmd.add_arguments(parser)
+    common = ["--robot", "icub", "--points", "256", "--steps", "3", "--cache-dir", str(tmp_path)]
+    assert cmd.run(parser.parse_args(common)) == 0 and "built" in capsys.readouterr().out
+    bvh = min((shared_data / "bvh").glob("*.bvh"))
+    assert cmd.run(parser.parse_args(common + ["--source", str(bvh)])) == 0
+    assert "reused" in capsys.readouterr().out  # a BVH drives Anny: the same Stage I template and cache
+    with pytest.raises(InputError, match="no such file"):
+        cmd.run(parser.parse_args(common + ["--source", str(tmp_path / "missing.bvh")]))

@@ -28,8 +28,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``umr-pin correspondence``."""
     p.add_argument("--robot", required=True, metavar="ID", help="registry id or URDF/MJCF path")
     p.add_argument("--source", default="anny", metavar="FILE|anny",
-                   help="'anny' (default: the Anny template) or a source file whose template is used: a .bvh "
-                        "(drives a height-fitted Anny body), a mesh-sequence .npz or a folder of OBJ/PLY frames")
+                   help="'anny' (default: the Anny template) or a source file: a .bvh (it drives Anny, so the "
+                        "default Anny template is used), a mesh-sequence .npz or a folder of OBJ/PLY frames "
+                        "(their own template)")
     p.add_argument("--force", action="store_true", help="rebuild even when a matching cache file exists")
     p.add_argument("--report", default=None, metavar="FILE.json",
                    help="also write the quality report here (it is always written next to the cache)")
@@ -44,17 +45,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="training steps (default: the TrainSettings.fast schedule, 150)")
 
 
-def _template(source: str):
-    if source.lower() == "anny":
-        from umr_pin.sources.anny_body import AnnyBody
+#: Source formats that drive the Anny body: Stage I learns on the default Anny template for them (the
+#: same mesh topology; the retarget pipeline adapts the height per clip), as ``umr-pin retarget`` does.
+ANNY_DRIVEN = ("anny", "bvh", "demo")
 
+
+def _template(source: str):
+    """The Stage I template of ``--source``: the default Anny body for Anny-driven sources, else the file's."""
+    from umr_pin.errors import InputError
+    from umr_pin.sources.anny_body import AnnyBody
+
+    if source.lower() == "anny":
+        return AnnyBody.load()
+    path = Path(source)
+    if not path.exists():
+        raise InputError(f"--source {source}: no such file or folder; expected 'anny' or a source file")
+    if path.suffix.lower() == ".bvh":
         return AnnyBody.load()
     from umr_pin.commands.compare import load_source
-    from umr_pin.errors import InputError
 
-    if not Path(source).exists():
-        raise InputError(f"--source {source}: no such file or folder; expected 'anny' or a source file")
-    return load_source(source)
+    motion = load_source(path)
+    if str((motion.provenance or {}).get("format", "")) in ANNY_DRIVEN:
+        return AnnyBody.load()
+    return motion
 
 
 def _summary(q: dict, reused: bool) -> str:

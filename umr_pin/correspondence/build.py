@@ -350,7 +350,7 @@ def quality_report(corr: Correspondence, robot, surf, raw: dict, path: Path | No
     Keys: ``chamfer`` (correspondence robot points against the surface samples, over the robot
     height), ``coverage`` (share of surface samples within 3 % of the height of a point),
     ``semantic`` {segment: share of its points on the expected joints}, ``semantic_ok`` (every share
-    >= 0.95), ``semantic_distal`` (the same beyond the wrist / ankle, a stricter diagnostic), ``uncovered_links`` (link names), ``seconds`` {sampling, geodesic, training, binding,
+    >= 0.95; None for an unsegmented source, whose ``semantic`` is empty), ``semantic_distal`` (the same beyond the wrist / ankle, a stricter diagnostic), ``uncovered_links`` (link names), ``seconds`` {sampling, geodesic, training, binding,
     total}, ``bind_distance_p95`` (metres), ``n_points``, ``steps``, ``robot``, ``cache_path``,
     ``cache_key``.
     """
@@ -376,7 +376,7 @@ def quality_report(corr: Correspondence, robot, surf, raw: dict, path: Path | No
         "chamfer": round(q.normalized_chamfer(corr.robot_points, surf.points, h), 6),
         "coverage": round(q.coverage(surf.points, corr.robot_points, h), 4),
         "semantic": semantic, "semantic_distal": distal,
-        "semantic_ok": bool(semantic) and all(v is not None and v >= 0.95 for v in semantic.values()),
+        "semantic_ok": (all(v is not None and v >= 0.95 for v in semantic.values()) if semantic else None),
         "uncovered_links": [names[j] for j in uncovered],
         "bind_distance_p95": round(float(np.percentile(raw["robot_offsets"], 95)), 5),
         "seconds": seconds, "cache_path": None if path is None else str(path), "cache_key": corr.key,
