@@ -30,8 +30,9 @@ from umr_pin.io.atomic import save_npz
 
 log = logging.getLogger(__name__)
 
-#: Bump when the meaning or layout of a stored correspondence changes.
-FORMAT_VERSION = 1
+#: Bump when the meaning or layout of a stored correspondence changes (2: the one Correspondence of
+#: :mod:`.correspondence`, joint-frame robot side, quality report).
+FORMAT_VERSION = 2
 #: Name of the key entry inside the npz.
 KEY_FIELD = "cache_key"
 FORMAT_FIELD = "format_version"
