@@ -90,3 +90,26 @@ def registry_robot():
         return cache[rid]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def small_g1_correspondence(tmp_path_factory):
+    """(robot, path) of a small, quickly trained Stage I correspondence of the Anny template on G1.
+
+    N = 1024 points and 40 training steps: enough for end-to-end tests of the CLI and the batch, not
+    for quality numbers (those are in scripts/bench.py).
+    """
+    import dataclasses
+
+    from umr_pin.correspondence.build import build_correspondence
+    from umr_pin.correspondence.train import TrainSettings
+    from umr_pin.robot import RobotModel
+    from umr_pin.sources.anny_body import AnnyBody
+
+    root = tmp_path_factory.mktemp("corr")
+    robot = RobotModel.load("g1")
+    small = dataclasses.replace(TrainSettings.fast(), num_points=1024, steps=40)
+    corr = build_correspondence(robot, AnnyBody.load(), small, cache_dir=root, progress=False)
+    path = root / "g1_small.npz"
+    corr.save(path)
+    return robot, path

@@ -5,6 +5,8 @@ A command module defines ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run
 """
 
 COMMANDS: tuple[str, ...] = (
+    "demo",
+    "retarget",
     "robots",
     "correspondence",
     "export",

@@ -1,0 +1,73 @@
+"""The main job: retarget the built-in demo motion onto a robot, with pictures and metrics.
+
+Writes under ``--out-dir`` (default ``out/demo``): ``demo_<robot>.npz`` (the result file),
+``demo_<robot>.png`` (contact sheet: robot above the source at six frames), ``demo_<robot>.gif``
+(the clip, unless ``--no-gif``) and ``demo_<robot>_metrics.json`` (floor and self penetration, joint
+limits, smoothness, foot sliding, contact preservation), and prints a summary.  The first run trains
+and caches the Stage I correspondence (progress bar); later runs reuse it.
+
+Examples::
+
+    umr-pin demo
+    umr-pin demo --robot talos --mode bidirectional
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from umr_pin.commands.retarget import add_solve_arguments, frame_selection, solver_settings
+
+NAME = "demo"
+HELP = "retarget the built-in demo motion onto a robot; write result, pictures and metrics (out/demo)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", default="g1", metavar="ID|PATH", help="registry id or URDF/MJCF file (default g1)")
+    p.add_argument("--out-dir", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
+    p.add_argument("--no-gif", action="store_true", help="skip the GIF (the slowest picture)")
+    add_solve_arguments(p)
+
+
+def run(args: argparse.Namespace) -> int:
+    from umr_pin.evaluate.report import RobotEvaluator
+    from umr_pin.io.readers import Trajectory
+    from umr_pin.pipeline import correspondence_for, retarget_motion
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.demo import demo_motion
+    from umr_pin.viz.render import contact_sheet, render_gif
+
+    settings = solver_settings(args)
+    frames = frame_selection(args)
+    out_dir = Path(args.out_dir)
+    progress = not args.quiet
+    t0 = time.perf_counter()
+    robot = RobotModel.load(args.robot)
+    motion = demo_motion()
+    corr = correspondence_for(robot, motion, force=args.force_correspondence, progress=progress,
+                              path=args.correspondence)
+    t1 = time.perf_counter()
+    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, fps=args.fps)
+    t2 = time.perf_counter()
+    stem = out_dir / f"demo_{robot.id}"
+    result.save(stem.with_suffix(".npz"))
+    qs, ids = result.qpos, result.frame_ids
+    contact_sheet(robot, qs, stem.with_suffix(".png"), source=motion, source_ids=ids, fps=result.fps)
+    if not args.no_gif:
+        render_gif(robot, qs, stem.with_suffix(".gif"), result.fps, source=motion, source_ids=ids,
+                   stride=max(1, int(round(result.fps / 10))))
+    report = RobotEvaluator(robot).evaluate(Trajectory.from_result(result), source=motion)
+    report.write(Path(f"{stem}_metrics.json"))
+    m = report.metrics
+    print(f"demo on {robot.id}: {len(qs)} frames; Stage I {t1 - t0:.1f} s, Stage II {t2 - t1:.1f} s "
+          f"({len(qs) / max(t2 - t1, 1e-9):.0f} frames/s)", file=sys.stderr)
+    print(f"  floor penetration max {100 * m['floor']['max_depth']:.2f} cm; self-penetration max "
+          f"{100 * m['self_penetration']['max_depth']:.2f} cm; joint-limit violations "
+          f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s", file=sys.stderr)
+    for suffix in (".npz", ".png") + (() if args.no_gif else (".gif",)):
+        print(stem.with_suffix(suffix))
+    print(f"{stem}_metrics.json")
+    return 0

@@ -1,0 +1,118 @@
+"""Retarget one motion file onto a robot and write the self-describing result file.
+
+INPUT is a BVH file (any skeleton family; it drives the free Anny body), an AMASS-style SMPL-X
+``.npz`` (with ``--smplx-model``), a mesh-sequence ``.npz`` or folder of OBJ/PLY frames, or ``demo``
+(the built-in clip).  The Stage I correspondence of the source template on the robot is built on
+first use (a progress bar; about a minute on 2 cores) and cached for every later clip.
+
+Examples::
+
+    umr-pin retarget demo --robot g1
+    umr-pin retarget walk.bvh --robot talos --mode bidirectional --stride 4 --out walk_talos.npz
+    umr-pin retarget clip.npz --robot path/to/robot.urdf --smplx-model ~/models/SMPLX_NEUTRAL.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+NAME = "retarget"
+HELP = "retarget one motion file (BVH, SMPL-X, mesh sequence, or 'demo') onto a robot"
+
+log = logging.getLogger(__name__)
+
+
+def add_source_arguments(p: argparse.ArgumentParser) -> None:
+    """Options that say how to read a source (shared with ``demo`` and ``batch``)."""
+    from umr_pin.sources.load import FORMATS
+
+    p.add_argument("--format", default="auto", choices=FORMATS,
+                   help="source format (default: from the suffix and content)")
+    p.add_argument("--smplx-model", default=None, metavar="PATH",
+                   help="SMPL-X model file or folder (SMPLX_NEUTRAL.npz|pkl) for SMPL-X inputs")
+    p.add_argument("--unit", type=float, default=None, metavar="M",
+                   help="BVH metres per file unit (default: detected from the skeleton)")
+    p.add_argument("--up", default=None, metavar="AXIS", help="up axis of the file: y, z, -y ... (default: detected)")
+
+
+def add_solve_arguments(p: argparse.ArgumentParser) -> None:
+    """Frame selection and solver options (shared with ``demo`` and ``batch``)."""
+    p.add_argument("--start", type=int, default=0, metavar="F", help="first source frame (default 0)")
+    p.add_argument("--end", type=int, default=None, metavar="F", help="stop before this source frame (default: last)")
+    p.add_argument("--stride", type=int, default=1, metavar="K", help="every K-th source frame (default 1)")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="resample the result to F frames per second (default: source fps / stride)")
+    p.add_argument("--mode", default=None, choices=("sequential", "bidirectional"),
+                   help="warm-start mode (default: the config's, else sequential)")
+    p.add_argument("--config", default=None, metavar="FILE.toml",
+                   help="solver settings (every key of umr_pin.retarget.settings; unknown keys are errors)")
+    p.add_argument("--force-correspondence", action="store_true",
+                   help="rebuild the Stage I correspondence even when the cache matches")
+    p.add_argument("--correspondence", default=None, metavar="FILE.npz",
+                   help="use this correspondence file instead of the cache")
+    p.add_argument("--quiet", action="store_true", help="no progress bars, only the output path")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", metavar="INPUT", help="motion file or folder, or 'demo'")
+    p.add_argument("--robot", required=True, metavar="ID|PATH", help="registry id, or a URDF/MJCF file")
+    p.add_argument("--out", default=None, metavar="FILE.npz",
+                   help="result file (default: out/<input stem>_<robot>.npz)")
+    add_source_arguments(p)
+    add_solve_arguments(p)
+
+
+def solver_settings(args: argparse.Namespace):
+    """RetargetSettings from ``--config`` and ``--mode``."""
+    import dataclasses
+
+    from umr_pin.retarget.settings import RetargetSettings
+
+    settings = RetargetSettings.from_toml(args.config) if args.config else RetargetSettings()
+    if args.mode:
+        settings = dataclasses.replace(settings, mode=args.mode)
+    return settings
+
+
+def source_options(args: argparse.Namespace):
+    from umr_pin.sources.load import SourceOptions
+
+    return SourceOptions(format=args.format, smplx_model=args.smplx_model, unit=args.unit, up=args.up)
+
+
+def frame_selection(args: argparse.Namespace):
+    from umr_pin.pipeline import FrameSelection
+
+    return FrameSelection(start=args.start, end=args.end, stride=args.stride)
+
+
+def default_out(input_path: str, robot) -> Path:
+    stem = "demo" if input_path == "demo" else Path(input_path.rstrip("/")).stem
+    return Path("out") / f"{stem}_{robot.id}.npz"
+
+
+def run(args: argparse.Namespace) -> int:
+    from umr_pin.pipeline import correspondence_for, retarget_motion
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.load import load_motion
+
+    settings = solver_settings(args)        # bad options fail before any work
+    frames = frame_selection(args)
+    motion = load_motion(args.input, source_options(args))
+    robot = RobotModel.load(args.robot)
+    out = Path(args.out) if args.out else default_out(args.input, robot)
+    progress = not args.quiet
+    if not args.quiet:
+        print(f"robot {robot.id}: {robot.n_joints} joints: {', '.join(robot.joint_names)}", file=sys.stderr)
+    corr = correspondence_for(robot, motion, force=args.force_correspondence, progress=progress,
+                              path=args.correspondence)
+    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, fps=args.fps)
+    result.save(out)
+    if not args.quiet:
+        flagged = int((result.frame_flags != 0).sum())
+        print(f"{len(result.qpos)} frames at {result.fps:g} fps; {flagged} frames flagged", file=sys.stderr)
+    print(out)
+    return 0
