@@ -348,6 +348,29 @@ def bench_targets(chunk: int = 128) -> dict[str, float]:
     return {"targets_fps": len(V) / best, "targets_points": float(len(sel))}
 
 
+def bench_memory(n_frames: int = 3000) -> dict[str, float]:
+    """Peak resident memory of a long sequential run: the demo's 241 frames cycled to ``n_frames``
+    (posed vertices are produced per chunk, so the peak must not grow with the clip).  Returns the
+    peak RSS (MB) after loading and after the run, and the growth per 1000 frames."""
+    import resource
+
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.demo import demo_motion
+
+    robot = RobotModel.load("g1")
+    base = demo_motion()
+    motion = base.with_frames(np.arange(n_frames) % base.n_frames)
+    corr = nearest_correspondence(robot, base)
+    rt = Retargeter(robot, corr)
+    rt.run(motion, frames=np.arange(200), progress=False)  # warm: every workspace allocated once
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rt.run(motion, progress=False)
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"memory_frames": float(n_frames), "memory_peak_before_mb": before, "memory_peak_after_mb": after,
+            "memory_growth_mb_per_1000_frames": (after - before) / n_frames * 1000.0}
+
+
 if __name__ == "__main__":
     import sys
 
@@ -355,6 +378,8 @@ if __name__ == "__main__":
         results = bench_targets()
         results.update(bench_stage2(mode="sequential"))
         results.update(bench_stage2(mode="bidirectional"))
+        if "--memory" in sys.argv:
+            results.update(bench_memory())
         for k, v in results.items():
             print(f"{k:48s} {v:10.3f}")
         raise SystemExit(0)

@@ -70,6 +70,9 @@ def point_rows(points: BoundPoints, index: np.ndarray, model: pin.Model, data: p
     if kin is not None and kin.points is points:
         if len(index) == len(points) and np.array_equal(index, np.arange(len(points))):
             return kin  # every point in order: no (N, 3, nv) copies
+        if len(index) and index[-1] - index[0] + 1 == len(index) and np.all(np.diff(index) == 1):
+            sl = slice(int(index[0]), int(index[-1]) + 1)  # a contiguous run: views, no copies
+            return PointKinematics(kin.positions[sl], kin.normals[sl], kin.Jp[sl], kin.Jn[sl])
         return PointKinematics(kin.positions[index], kin.normals[index], kin.Jp[index], kin.Jn[index])
     return points.evaluate(model, data, q, idx=index)
 

@@ -158,6 +158,15 @@ class Retargeter:
         st = settings
         self.selection: Selection = select_points(corr, seed=st.selection.seed,
                                                   uniform_points=st.selection.uniform_points)
+        # order the selected points [point cost only | point and normal | normal only | neither] so
+        # that the point and normal tracking blocks each read one contiguous run of the shared
+        # kinematics (views instead of (K, 3, nv) copies per linearisation)
+        s0 = self.selection
+        has_p, has_n = s0.point_cost > 0, s0.normal_cost > 0
+        group = np.select([has_p & ~has_n, has_p & has_n, has_n], [0, 1, 2], 3)
+        perm = np.argsort(group, kind="stable")
+        self.selection = Selection(s0.index[perm], s0.segments[perm], s0.point_cost[perm], s0.normal_cost[perm],
+                                   s0.segmented)
         sel = self.selection.index
         jid = np.asarray(corr.robot_joint_ids, dtype=np.int64)
         lp, ln = np.asarray(corr.robot_local_points, float), np.asarray(corr.robot_local_normals, float)
