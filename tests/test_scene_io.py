@@ -126,6 +126,10 @@ def _l_shape():
 
 
 def test_concave_mesh_splits_into_convex_parts():
+    from umr_pin.scene import available_method
+
+    if available_method() == "hull":
+        pytest.skip("no convex decomposition installed (pip install coacd, or vhacdx)")
     m = _l_shape()
     parts = convex_parts(m.vertices, m.faces, name="L")
     assert len(parts) >= 2
