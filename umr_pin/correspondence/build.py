@@ -35,7 +35,9 @@ raises distal feet (G1 pelvis: 0.73 / 0.73, same Chamfer) but not enough to chan
 
 Cache. One file per (source template, robot): ``cache_dir()/correspondence/<robot>_<template hash>.npz``
 (:func:`cache_path`). Its key (:func:`~.cache.cache_key`) covers the template vertices, faces and
-labels, the component filter, the robot description + mesh hash, the T-pose, N, both samplings,
+labels, the component filter, the robot description + mesh hash, the T-pose, N, both samplings
+(with the robot-surface constants; a change of the exterior-surface *code* is not seen: bump
+:data:`~.cache.FORMAT_VERSION` or use ``force``),
 the training settings, the centring and the torch version (plus the format version). The key is stored inside and
 checked on load: a file built from other inputs is rebuilt and overwritten, ``force=True`` always
 rebuilds. The quality report (:func:`quality_report`) is written next to it as ``.json``.
@@ -45,6 +47,7 @@ rebuilds. The quality report (:func:`quality_report`) is written next to it as `
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -270,7 +273,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
     Returns:
         the :class:`Correspondence`; its ``quality`` is also written next to the cache as JSON.
     """
-    from umr_pin.robot.surface import corner_smoothed_normals, robot_surface
+    from umr_pin.robot import surface as rs
 
     if centre not in CENTRES:
         raise InputError(f"build_correspondence: centre must be one of {CENTRES}, got {centre!r}")
@@ -281,7 +284,9 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
     key = cache_key(template_hash=t_hash, min_component_share=MIN_COMPONENT_SHARE,
                     robot_hash=robot.description_hash, robot_tpose=tpose, num_points=settings.num_points,
                     human_sampling={"seed": HUMAN_SEED, "oversample": OVERSAMPLE},
-                    robot_sampling={"seed": ROBOT_SEED, "sampler": "robot_surface"},
+                    robot_sampling={"seed": ROBOT_SEED, "oversample": rs.OVERSAMPLE, "crease_deg": rs.CREASE_ANGLE_DEG,
+                                    "skeleton_radius": rs.SKELETON_RADIUS_RATIO, "min_link_area": rs.MIN_LINK_AREA,
+                                    "max_part": rs.MAX_PART_SIZE_RATIO, "min_geometry": rs.MIN_GEOMETRY_COVERAGE},
                     settings=settings, centre=centre, torch=torch.__version__)
     path = cache_path(robot.id, t_hash, cache_dir)
     if not force and path.is_file():
@@ -294,7 +299,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
             return corr
 
     t0 = time.perf_counter()
-    surf = robot_surface(robot, n_points=settings.num_points, seed=ROBOT_SEED)
+    surf = rs.robot_surface(robot, n_points=settings.num_points, seed=ROBOT_SEED)
     surface_seconds = time.perf_counter() - t0
     pelvis_joint, robot_c = robot_pelvis(robot)
     human_c = pelvis_center_from_segments(tv, labels) if labels is not None else _bbox_pelvis(tv)
@@ -302,10 +307,11 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         human_c[2] = 0.5 * (tv[:, 2].min() + tv[:, 2].max())
         robot_c[2] = 0.5 * (surf.mesh_vertices[:, 2].min() + surf.mesh_vertices[:, 2].max())
     raw = build_from_arrays(tv, tf, surf.mesh_vertices, surf.mesh_faces, surf.mesh_joint_ids, surf.points, robot_c,
-                            segment_labels=labels, human_center=human_c, settings=settings, sample_faces=main_faces(tv, tf), progress=progress)
+                            segment_labels=labels, human_center=human_c, settings=settings,
+                            sample_faces=main_faces(tv, tf), progress=progress)
     t0 = time.perf_counter()
     faces, bary = raw["robot_faces"], raw["robot_bary"]
-    normals = corner_smoothed_normals(surf.mesh_vertices, surf.mesh_faces, faces, bary)
+    normals = rs.corner_smoothed_normals(surf.mesh_vertices, surf.mesh_faces, faces, bary)
     joints = surf.mesh_joint_ids[faces].astype(np.int64)
     data = robot.forward(tpose)
     H = np.array([M.homogeneous for M in data.oMi])[joints]
@@ -325,7 +331,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         quality={})
     report = quality_report(corr, robot, surf, raw, path)
     report.update(pelvis_joint=robot.model.names[pelvis_joint], centre=centre)
-    corr = Correspondence(**{**{f: getattr(corr, f) for f in corr.__dataclass_fields__}, "quality": report})
+    corr = dataclasses.replace(corr, quality=report)
     corr.save(path)
     write_text(path.with_suffix(".json"), json.dumps(_finite(report), indent=2, sort_keys=True) + "\n")
     log.info("Stage I correspondence for %s written to %s (semantic %s)", robot.id, path, report["semantic"])
