@@ -181,8 +181,10 @@ class PostprocessSettings:
 
 
 def _default_solver() -> SolverSettings:
-    # 1-3 steps per later frame with early stop (the reference takes exactly one)
-    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-3, qp=QPSettings())
+    # 1-3 steps per later frame with early stop (the reference takes exactly one).  cost_tol 1e-2
+    # (stop when a step changes the frame cost by < 1 %): on the G1 demo 1.8 iterations per frame
+    # instead of 2.3 with cost_tol 1e-3, mean frame cost 0.06789 vs 0.06783, 28 % faster.
+    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-2, qp=QPSettings())
 
 
 @dataclass(frozen=True)
