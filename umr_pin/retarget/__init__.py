@@ -1,4 +1,7 @@
-"""Stage II building blocks on Pinocchio / ProxSuite / coal.
+"""Stage II on Pinocchio / ProxSuite / coal: ``Retargeter(robot, correspondence, settings).run(motion)``.
+
+End to end (:mod:`.retargeter`): settings (:mod:`.settings`), per-frame targets (:mod:`.targets`),
+the selected set I (:mod:`.selection`) and the contact maps (:mod:`.contacts`) feed the blocks below.
 
 Bound points (:mod:`.points`), residual blocks (:mod:`.tracking`, :mod:`.ground`,
 :mod:`.self_contact`, :mod:`.smoothness`; shared protocol in :mod:`.blocks`), constraint blocks
@@ -17,6 +20,7 @@ from umr_pin.retarget.constraints import (
                                         JointLimits,
                                         SelfCollision,
 )
+from umr_pin.retarget.contacts import GroundMap, SelfContactMap, SelfContactMapper, ground_map
 from umr_pin.retarget.dp import (
                                         DPResult,
                                         DPSettings,
@@ -39,13 +43,17 @@ from umr_pin.retarget.qp import (
                                         StepQP,
                                         StepResult,
 )
+from umr_pin.retarget.retargeter import Retargeter
+from umr_pin.retarget.selection import Selection, select_points
 from umr_pin.retarget.self_contact import SelfContactPairs
+from umr_pin.retarget.settings import RetargetSettings
 from umr_pin.retarget.smoothness import (
                                         AccelerationSmoothness,
                                         VelocitySmoothness,
                                         dof_weights,
 )
 from umr_pin.retarget.step import FrameResult, FrameSolver, SolverSettings
+from umr_pin.retarget.targets import FrameTargets, TargetMap
 from umr_pin.retarget.tracking import NormalTracking, PointTracking
 
 __all__ = [
@@ -64,24 +72,34 @@ __all__ = [
                                         "FloorPoints",
                                         "FrameResult",
                                         "FrameSolver",
+                                        "FrameTargets",
                                         "GroundAnchors",
                                         "GroundContact",
+                                        "GroundMap",
                                         "JointLimits",
                                         "NormalTracking",
                                         "PointKinematics",
                                         "PointTracking",
                                         "QPSettings",
                                         "ResidualBlock",
+                                        "RetargetSettings",
+                                        "Retargeter",
+                                        "Selection",
                                         "SelfCollision",
+                                        "SelfContactMap",
+                                        "SelfContactMapper",
                                         "SelfContactPairs",
                                         "SolverSettings",
                                         "StepQP",
                                         "StepResult",
+                                        "TargetMap",
                                         "VelocitySmoothness",
                                         "dof_weights",
                                         "filter_trajectory",
                                         "floor_distances",
+                                        "ground_map",
                                         "merge_bidirectional",
+                                        "select_points",
                                         "select_trajectory",
                                         "self_distances",
                                         "smooth_columns",
