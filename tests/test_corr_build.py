@@ -241,5 +241,20 @@ def test_command_bvh_source_uses_the_anny_template(shared_data, tmp_path, capsys
     bvh = min((shared_data / "bvh").glob("*.bvh"))
     assert cmd.run(parser.parse_args(common + ["--source", str(bvh)])) == 0
     assert "reused" in capsys.readouterr().out  # a BVH drives Anny: the same Stage I template and cache
-    with pytest.raises(InputError, match="no such file"):
+    with pytest.raises(InputError, match="does not exist"):
         cmd.run(parser.parse_args(common + ["--source", str(tmp_path / "missing.bvh")]))
+
+
+def test_command_mesh_sequence_source_uses_its_own_template(anny, tmp_path, capsys):
+    from umr_pin.commands import correspondence as cmd
+
+    seq = tmp_path / "seq.npz"
+    np.savez(seq, vertices=np.repeat(anny.template[None], 2, axis=0), faces=anny.faces, fps=np.asarray(30.0))
+    parser = argparse.ArgumentParser()
+    cmd.add_arguments(parser)
+    report = tmp_path / "r.json"
+    assert cmd.run(parser.parse_args(["--robot", "icub", "--points", "256", "--steps", "3", "--source", str(seq),
+                                      "--cache-dir", str(tmp_path), "--report", str(report)])) == 0
+    assert "unsegmented source" in capsys.readouterr().out
+    data = json.loads(report.read_text())
+    assert data["semantic"] == {} and data["source"] == str(seq)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-from pathlib import Path
 
 NAME = "correspondence"
 HELP = "build or reuse the Stage I correspondence of a robot (cached) and write its quality report"
@@ -28,9 +27,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``umr-pin correspondence``."""
     p.add_argument("--robot", required=True, metavar="ID", help="registry id or URDF/MJCF path")
     p.add_argument("--source", default="anny", metavar="FILE|anny",
-                   help="'anny' (default: the Anny template) or a source file: a .bvh (it drives Anny, so the "
-                        "default Anny template is used), a mesh-sequence .npz or a folder of OBJ/PLY frames "
-                        "(their own template)")
+                   help="'anny' (default: the Anny template), 'demo' or a source file: a .bvh (it drives Anny, "
+                        "so the default Anny template is used), an SMPL-X or mesh-sequence .npz or a folder of "
+                        "OBJ/PLY frames (their own template)")
+    p.add_argument("--smplx-model", default=None, metavar="PATH",
+                   help="SMPL-X model file or folder, for an SMPL-X --source")
     p.add_argument("--force", action="store_true", help="rebuild even when a matching cache file exists")
     p.add_argument("--report", default=None, metavar="FILE.json",
                    help="also write the quality report here (it is always written next to the cache)")
@@ -45,29 +46,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="training steps (default: the TrainSettings.fast schedule, 150)")
 
 
-#: Source formats that drive the Anny body: Stage I learns on the default Anny template for them (the
-#: same mesh topology; the retarget pipeline adapts the height per clip), as ``umr-pin retarget`` does.
-ANNY_DRIVEN = ("anny", "bvh", "demo")
-
-
-def _template(source: str):
-    """The Stage I template of ``--source``: the default Anny body for Anny-driven sources, else the file's."""
-    from umr_pin.errors import InputError
+def _template(source: str, smplx_model: str | None):
+    """The Stage I template of ``--source``, by the pipeline's rule (:func:`umr_pin.pipeline.stage1_template`):
+    the default Anny body for Anny-driven sources (anny, demo, BVH: one topology, the clip's height is
+    adapted per clip), else the file's own template (mesh sequence, SMPL-X)."""
     from umr_pin.sources.anny_body import AnnyBody
+    from umr_pin.sources.load import SourceOptions, detect_format, load_motion
 
     if source.lower() == "anny":
         return AnnyBody.load()
-    path = Path(source)
-    if not path.exists():
-        raise InputError(f"--source {source}: no such file or folder; expected 'anny' or a source file")
-    if path.suffix.lower() == ".bvh":
+    if detect_format(source) in ("bvh", "demo"):  # no need to read the clip: its template is Anny's
         return AnnyBody.load()
-    from umr_pin.commands.compare import load_source
+    from umr_pin.pipeline import stage1_template
 
-    motion = load_source(path)
-    if str((motion.provenance or {}).get("format", "")) in ANNY_DRIVEN:
-        return AnnyBody.load()
-    return motion
+    return stage1_template(load_motion(source, SourceOptions(smplx_model=smplx_model)))
 
 
 def _summary(q: dict, reused: bool) -> str:
@@ -108,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         overrides["steps"] = args.steps
     settings = TrainSettings.fast(**overrides)
     robot = RobotModel.load(args.robot)
-    template = _template(args.source)
+    template = _template(args.source, args.smplx_model)
     path = cache_path(robot.id, template_hash(*template_arrays(template)), args.cache_dir)
     before = path.stat().st_mtime_ns if path.is_file() else None
     corr = build_correspondence(robot, template, settings, cache_dir=args.cache_dir, force=args.force,
