@@ -95,18 +95,24 @@ def test_penetration_rows_fd(g1, collision_set, fd_jacobian, depth):
     assert len(D.phi) >= 1
     assert D.phi.min() == pytest.approx(depth, abs=2e-3)
     rows = blk.rows(model, data, q)
-    assert rows.relaxable and len(rows) == len(D.phi)
-    np.testing.assert_allclose(rows.lower, -D.phi[np.argsort(D.phi, kind="stable")])
+    witness = rows.ids >= 0  # one witness row per pair, then the plane rows (ids -1 - pair)
+    assert rows.relaxable and witness.sum() == len(D.phi) and (~witness).sum() >= len(D.phi)
+    np.testing.assert_allclose(rows.lower[witness], -D.phi[np.argsort(D.phi, kind="stable")])
+    # plane rows: the deepest vertex of the closest pair lies on the plane through the witness
+    # points to first order, so its bound equals the pair's own -phi (the box face is flat)
+    k0 = int(rows.ids[0])
+    plane = rows.lower[rows.ids == -1 - k0]
+    assert plane.max() == pytest.approx(rows.lower[0], abs=2e-3)
 
     def phi_of(x):
         d = blk.distances(model, data, x, threshold=1.0)
         lookup = dict(zip(d.pair_index.tolist(), d.phi.tolist()))
-        return np.array([lookup[int(i)] for i in rows.ids])
+        return np.array([lookup[int(i)] for i in rows.ids[witness]])
 
     num = fd_jacobian(phi_of, q, eps=1e-6, plus=lambda a, d: pin.integrate(model, a, d), ndx=model.nv)
     # d phi / d dq = -n^T J_wa  (the rows' A), to the GJK/EPA accuracy
     assert np.abs(num).max() > 0.1  # the rows move with the legs
-    np.testing.assert_allclose(rows.A, num, atol=2e-4 * max(1.0, np.abs(num).max()))
+    np.testing.assert_allclose(rows.A[witness], num, atol=2e-4 * max(1.0, np.abs(num).max()))
 
 
 def test_solve_keeps_the_foot_out_of_the_box(g1, collision_set):

@@ -27,8 +27,17 @@ part fixed during the step,
 
     phi(q (+) dq) ~= phi + n^T (0 - J_wa) dq >= margin
 
-for the (at most 128) closest pairs with phi < threshold (0.05 m).  The rows are hard but relaxable:
-the step QP gives them slack when it cannot meet them (reference: hard with slack).
+for the (at most 128) closest pairs with phi < threshold (0.05 m).  One witness row per pair is not
+enough for a long flat foot against a box face: the witness jumps between vertices (heel, toe) and
+between faces (top, front) from one iteration to the next, and the foot oscillates inside the box.
+So every pair also gets a *plane* row for each of its ``plane_vertices`` robot vertices v (hull
+vertices, or rim/corner points of a primitive) deepest along n: with the part's supporting plane
+h = min_{y in part} n^T y,
+
+    n^T (v + J_v dq) <= h - margin        (every robot vertex on the robot's side of the plane).
+
+The rows are hard but relaxable: the step QP gives them slack when it cannot meet them (reference:
+hard with slack).
 """
 
 from __future__ import annotations
@@ -75,7 +84,8 @@ class EnvironmentSettings:
         cost: multiplier of the contact rows' quadratic weights.
         margin: penetration rows ``phi >= margin`` (m; 0 = touching allowed).
         threshold: pairs with phi below it get a row (m).
-        max_rows: at most this many penetration rows.
+        max_rows: at most this many penetration rows (witness rows of the closest pairs first).
+        plane_vertices: plane rows per pair (the robot vertices deepest along the pair normal).
     """
 
     tau: float = TAU_C
@@ -86,6 +96,7 @@ class EnvironmentSettings:
     margin: float = 0.0
     threshold: float = ENV_THRESHOLD
     max_rows: int = ENV_MAX_ROWS
+    plane_vertices: int = 4
 
     def __post_init__(self) -> None:
         for name in ("tau", "snap", "cost", "threshold"):
@@ -94,7 +105,7 @@ class EnvironmentSettings:
                 raise ConfigError(f"environment.{name} must be finite and >= 0, got {v}")
         if not 0.0 <= self.min_strength <= 1.0:
             raise ConfigError(f"environment.min_strength must lie in [0, 1], got {self.min_strength}")
-        if self.max_points < 0 or self.max_rows < 0:
+        if self.max_points < 0 or self.max_rows < 0 or self.plane_vertices < 0:
             raise ConfigError("environment.max_points and environment.max_rows must be >= 0")
 
 
@@ -195,6 +206,28 @@ class EnvironmentContact:
         return r.reshape(-1), J.reshape(-1, model.nv)
 
 
+def shape_vertices(shape) -> np.ndarray:
+    """(V, 3) points of a coal shape in its own frame used by the plane rows: hull vertices of a
+    convex mesh, corners of a box, 12-point rims (and poles) of a cylinder or capsule, the 6 axis
+    points of a sphere; empty for other shapes (they keep the witness row only)."""
+    if isinstance(shape, coal.ConvexBase):
+        return np.asarray(shape.points(), dtype=float).reshape(-1, 3)
+    if isinstance(shape, coal.Box):
+        h = np.asarray(shape.halfSide, dtype=float)
+        return np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * h
+    ang = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(12)], axis=1)
+    if isinstance(shape, (coal.Cylinder, coal.Capsule)):
+        r, hl = float(shape.radius), float(shape.halfLength)
+        pts = [ring * r + [0, 0, hl], ring * r - [0, 0, hl]]
+        if isinstance(shape, coal.Capsule):
+            pts.append(np.array([[0, 0, hl + r], [0, 0, -hl - r]]))
+        return np.concatenate(pts)
+    if isinstance(shape, coal.Sphere):
+        return np.concatenate([np.eye(3), -np.eye(3)]) * float(shape.radius)
+    return np.zeros((0, 3))
+
+
 @dataclass(frozen=True)
 class EnvironmentCollision:
     """Robot convex objects keep out of the scene's convex parts: phi + dphi >= margin.
@@ -204,7 +237,10 @@ class EnvironmentCollision:
         parts: the scene parts at this frame (:meth:`SceneGeometry.at`).
         margin: metres (0: touching allowed).
         threshold: pairs whose phi is below it get a row (m); also the broad-phase gap.
-        max_rows: at most this many rows (the closest pairs).
+        max_rows: at most this many rows (witness rows of the closest pairs first, then plane rows).
+        plane_vertices: plane rows per pair (0: witness rows only).
+        robot_vertices: per robot object its :func:`shape_vertices` (computed here when absent;
+            :class:`SceneTerms` computes them once per run).
     """
 
     collision_set: object = field(repr=False)
@@ -212,6 +248,8 @@ class EnvironmentCollision:
     margin: float = 0.0
     threshold: float = ENV_THRESHOLD
     max_rows: int = ENV_MAX_ROWS
+    plane_vertices: int = 4
+    robot_vertices: tuple | None = field(default=None, repr=False)
 
     def distances(self, model: pin.Model, data: pin.Data, q: np.ndarray, threshold: float | None = None) -> Distances:
         """Signed distances of the robot-part pairs with phi below ``threshold`` (default the block's).
@@ -255,19 +293,45 @@ class EnvironmentCollision:
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
              kin: PointKinematics | None = None) -> ConstraintRows:
-        """Rows ``margin - phi <= -n^T J_wa dq`` of the closest pairs at ``q``."""
+        """Witness rows ``-n^T J_wa dq >= margin - phi`` of the closest pairs at ``q``, then their
+        plane rows ``-n^T J_v dq >= n^T v - h + margin`` (ids: pair index, and -1 - pair index)."""
         D = self.distances(model, data, q)
         D = D.select(np.argsort(D.phi, kind="stable")[: self.max_rows])
         if len(D.phi) == 0:
             return ConstraintRows.empty(model.nv, "environment_collision")
-        J = world_point_jacobians(model, data, D.joint1, D.witness1)
-        A = -np.einsum("ki,kin->kn", D.normal, J)
-        return ConstraintRows(A, self.margin - D.phi, np.full(len(D.phi), np.inf), "environment_collision",
-                              relaxable=True, ids=D.pair_index)
-
-
-__all__ = ["ENV_COST", "ENV_MAX_ROWS", "ENV_THRESHOLD", "MAX_POINTS", "SNAP", "TAU_C", "EnvironmentCollision",
-           "EnvironmentContact", "EnvironmentMap", "EnvironmentSettings", "environment_map"]
+        joints, points = [D.joint1], [D.witness1]
+        normals, lower, ids = [D.normal], [self.margin - D.phi], [D.pair_index]
+        if self.plane_vertices > 0:
+            cs, P = self.collision_set, self.parts
+            verts = self.robot_vertices
+            if verts is None:
+                verts = tuple(shape_vertices(cs.geometry_model.geometryObjects[a].geometry)
+                              for a in range(cs.n_objects))
+            n_parts = len(P.radii)
+            oMg = cs.geometry_data.oMg
+            for k in range(len(D.phi)):
+                a, b = divmod(int(D.pair_index[k]), n_parts)
+                local = verts[a]
+                if len(local) == 0:
+                    continue
+                M = oMg[a]
+                x = local @ M.rotation.T + M.translation
+                n = D.normal[k]
+                T = P.transforms[b]
+                y = P.vertices[b] @ np.asarray(T.getRotation()).T + np.asarray(T.getTranslation())
+                h = float((y @ n).min())
+                depth = x @ n - h  # > 0: on the part's side of its supporting plane
+                pick = np.argsort(-depth, kind="stable")[: self.plane_vertices]
+                joints.append(np.full(len(pick), D.joint1[k]))
+                points.append(x[pick])
+                normals.append(np.tile(n, (len(pick), 1)))
+                lower.append(depth[pick] + self.margin)
+                ids.append(np.full(len(pick), -1 - int(D.pair_index[k])))
+        J = world_point_jacobians(model, data, np.concatenate(joints), np.concatenate(points))
+        A = -np.einsum("ki,kin->kn", np.concatenate(normals), J)
+        lo = np.concatenate(lower)
+        return ConstraintRows(A, lo, np.full(len(lo), np.inf), "environment_collision", relaxable=True,
+                              ids=np.concatenate(ids).astype(np.int64))
 
 
 class SceneTerms:
@@ -297,6 +361,8 @@ class SceneTerms:
         self.geometry = SceneGeometry.build(self.scene)
         self.collision_set, self.points, self.settings = collision_set, points, settings
         self._tree = cKDTree(self.samples.world(0)) if self.scene.n_frames is None else None
+        self._robot_vertices = tuple(shape_vertices(collision_set.geometry_model.geometryObjects[a].geometry)
+                                     for a in range(collision_set.n_objects))
 
     def contact_map(self, frame_id: int, source_points: np.ndarray) -> EnvironmentMap:
         """The contact map of robot-size source points (K, 3) at scene frame ``frame_id``."""
@@ -314,7 +380,9 @@ class SceneTerms:
         """[EnvironmentCollision] at scene frame ``frame_id``."""
         st = self.settings
         return [EnvironmentCollision(self.collision_set, self.geometry.at(frame_id), st.margin, st.threshold,
-                                     st.max_rows)]
+                                     st.max_rows, st.plane_vertices, self._robot_vertices)]
 
 
-__all__ += ["SceneTerms"]
+__all__ = ["ENV_COST", "ENV_MAX_ROWS", "ENV_THRESHOLD", "MAX_POINTS", "SNAP", "TAU_C", "EnvironmentCollision",
+           "EnvironmentContact", "EnvironmentMap", "EnvironmentSettings", "SceneTerms", "environment_map",
+           "shape_vertices"]

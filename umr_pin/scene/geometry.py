@@ -40,6 +40,7 @@ class PlacedParts:
         centres: (P, 3) world bounding-sphere centres.
         radii: (P,) bounding-sphere radii (m).
         object_ids: (P,) int object index of each part.
+        vertices: per part its hull vertices (object frame).
     """
 
     shapes: tuple = field(repr=False)
@@ -47,6 +48,7 @@ class PlacedParts:
     centres: np.ndarray
     radii: np.ndarray
     object_ids: np.ndarray
+    vertices: tuple = field(default=(), repr=False)
 
 
 @dataclass(frozen=True)
@@ -61,10 +63,11 @@ class SceneGeometry:
     object_ids: np.ndarray
     centres: np.ndarray
     radii: np.ndarray
+    vertices: tuple = field(default=(), repr=False)
 
     @classmethod
     def build(cls, scene: Scene) -> SceneGeometry:
-        shapes, ids, c, r = [], [], [], []
+        shapes, ids, c, r, verts = [], [], [], [], []
         for k, o in enumerate(scene.objects):
             if not o.parts:
                 raise InputError(f"{o.name}: no convex parts; run umr_pin.scene.decompose.with_convex_parts first")
@@ -74,17 +77,19 @@ class SceneGeometry:
                 ids.append(k)
                 c.append(np.asarray(s.aabb_center, dtype=float))
                 r.append(float(s.aabb_radius))
-        return cls(scene, tuple(shapes), np.array(ids, dtype=np.int64), np.array(c).reshape(-1, 3), np.array(r))
+                verts.append(np.asarray(s.points(), dtype=float).reshape(-1, 3))
+        return cls(scene, tuple(shapes), np.array(ids, dtype=np.int64), np.array(c).reshape(-1, 3), np.array(r),
+                   tuple(verts))
 
     def at(self, t: int) -> PlacedParts:
-        """The parts placed at frame ``t``."""
+        """The parts placed at frame ``t`` (hull vertices in the object frame included)."""
         poses = [o.pose(t) for o in self.scene.objects]
         tfs, centres = [], np.empty_like(self.centres)
         for j, k in enumerate(self.object_ids.tolist()):
             R, p = poses[k]
             tfs.append(coal.Transform3s(R, p))
             centres[j] = R @ self.centres[j] + p
-        return PlacedParts(self.shapes, tuple(tfs), centres, self.radii, self.object_ids)
+        return PlacedParts(self.shapes, tuple(tfs), centres, self.radii, self.object_ids, self.vertices)
 
 
 __all__ = ["PlacedParts", "SceneGeometry", "convex_shape"]

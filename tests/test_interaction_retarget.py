@@ -1,0 +1,146 @@
+"""Interaction demos retargeted through the Retargeter with a scene, on G1 and GR1T2.
+
+Stage I uses a small correspondence (1024 points, 40 training steps; built once per robot into a
+temporary cache) and the clips run at 15 fps (every second frame) without the trajectory filter, so
+that the file stays fast; the scene terms are what is checked: the feet stand on the box top (not
+in it) while the source stands on it, and the hands stay on the carried box's sides.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from umr_pin.errors import InputError
+from umr_pin.sources.segments import INDEX
+
+ROBOTS = ["g1", "gr1t2"]
+STRIDE = 2
+
+
+@pytest.fixture(scope="module")
+def body():
+    from umr_pin.sources.anny_body import AnnyBody
+
+    try:
+        return AnnyBody.load()
+    except InputError as exc:
+        pytest.skip(str(exc))
+
+
+@pytest.fixture(scope="module")
+def demos(body):
+    from umr_pin.sources.interaction_demo import carry_box, step_box
+
+    return {"step_box": step_box(body), "carry_box": carry_box(body)}
+
+
+@pytest.fixture(scope="module")
+def corr_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("corr")
+
+
+def _setup(robot_id, registry_robot, body, corr_dir):
+    from umr_pin.correspondence.build import build_correspondence
+    from umr_pin.correspondence.train import TrainSettings
+
+    robot = registry_robot(robot_id)
+    small = dataclasses.replace(TrainSettings.fast(), num_points=1024, steps=40)
+    return robot, build_correspondence(robot, body, small, cache_dir=corr_dir, progress=False)
+
+
+def _run(robot, corr, demo, scene=True):
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.retarget.settings import PostprocessSettings, RetargetSettings
+
+    rt = Retargeter(robot, corr, RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False)),
+                    scene=demo.scene if scene else None)
+    ids = np.arange(0, demo.motion.n_frames, STRIDE)
+    return rt, rt.run(demo.motion, frames=ids, progress=False), ids
+
+
+def _robot_points(rt, qpos, segment):
+    """(T, K, 3) world positions of the correspondence points of ``segment`` (robot side)."""
+    seg = np.asarray(rt.corr.segments)
+    sub = rt.all_points.subset(seg == INDEX[segment])
+    data = rt.model.createData()
+    out = []
+    import pinocchio as pin
+
+    for q in qpos:
+        pin.forwardKinematics(rt.model, data, q)
+        out.append(sub.positions(data))
+    return np.stack(out)
+
+
+@pytest.fixture(scope="module")
+def step_runs(registry_robot, body, demos, corr_dir):
+    """Per robot: (Retargeter, result, frame ids) of ``step_box`` with the scene (run once)."""
+    cache = {}
+
+    def get(robot_id):
+        if robot_id not in cache:
+            robot, corr = _setup(robot_id, registry_robot, body, corr_dir)
+            cache[robot_id] = _run(robot, corr, demos["step_box"])
+        return cache[robot_id]
+
+    return get
+
+
+def _feet_on_box(rt, res, ids, demo, side):
+    """(lowest foot point z (F,), foot centre xy (F, 2)) over the frames where source foot ``side``
+    stands on the box, the box's (top z, xy lo, xy hi)."""
+    box = rt._scene_terms.scene.objects[0].world_vertices(0)
+    mask, height = demo.stance[side]
+    on = (mask & (height > 0))[ids]
+    feet = _robot_points(rt, res.qpos[on], f"{side[0].lower()}{side[1:]}Foot")
+    return feet[:, :, 2].min(axis=1), feet[:, :, :2].mean(axis=1), (box[:, 2].max(), box[:, :2].min(0), box[:, :2].max(0))
+
+
+@pytest.mark.parametrize("robot_id", ROBOTS)
+def test_step_box_never_enters_the_box(robot_id, step_runs, demos):
+    from umr_pin.evaluate.interaction import scene_penetration
+
+    rt, res, ids = step_runs(robot_id)
+    pen = scene_penetration(rt.model, res.qpos, rt.collision_set, rt._scene_terms.geometry, ids)
+    assert pen.max() <= 5e-3
+    free = _run(rt.robot, rt.corr, demos["step_box"], scene=False)[1]  # without the scene terms it does
+    pen_free = scene_penetration(rt.model, free.qpos, rt.collision_set, rt._scene_terms.geometry, ids)
+    assert pen_free.max() > 0.02
+
+
+@pytest.mark.parametrize("robot_id", ROBOTS)
+def test_step_box_left_foot_stands_on_the_box(robot_id, step_runs, demos):
+    rt, res, ids = step_runs(robot_id)
+    lowest, centre, (top, lo, hi) = _feet_on_box(rt, res, ids, demos["step_box"], "Left")
+    assert np.all((centre >= lo) & (centre <= hi))
+    assert lowest.min() >= top - 5e-3 and lowest.max() <= top + 0.03
+
+
+@pytest.mark.xfail(strict=True, reason="Stage I maps part of the human foot onto the robot shin (knee link), so "
+                   "the robot's first (right) step lands short of the box and stays in front of it")
+@pytest.mark.parametrize("robot_id", ROBOTS)
+def test_step_box_right_foot_stands_on_the_box(robot_id, step_runs, demos):
+    rt, res, ids = step_runs(robot_id)
+    lowest, centre, (top, lo, hi) = _feet_on_box(rt, res, ids, demos["step_box"], "Right")
+    assert np.all((centre >= lo) & (centre <= hi))
+    assert lowest.min() >= top - 5e-3 and lowest.max() <= top + 0.03
+
+
+@pytest.mark.parametrize("robot_id", ROBOTS)
+def test_carry_box_hands_on_the_sides(robot_id, registry_robot, body, demos, corr_dir):
+    from umr_pin.evaluate.interaction import held_pose_error, object_distances
+
+    robot, corr = _setup(robot_id, registry_robot, body, corr_dir)
+    demo = demos["carry_box"]
+    rt, res, ids = _run(robot, corr, demo)
+    scene = rt._scene_terms.scene
+    for hand in ("leftHand", "rightHand"):
+        pts = _robot_points(rt, res.qpos, hand)
+        d = object_distances(scene, pts, ids)[:, :, 0].min(axis=1)
+        assert d.max() <= 0.03, f"{hand} leaves the box by {d.max():.3f} m"
+    both = np.concatenate([_robot_points(rt, res.qpos, h) for h in ("leftHand", "rightHand")], axis=1)
+    trans, rot = held_pose_error(scene.objects[0], both, ids)
+    assert trans.max() < 0.05 and rot.max() < 0.3
