@@ -245,9 +245,17 @@ class _Split:
         self.clock = time.perf_counter
         self.total: dict[str, float] = {}
         self.stack: list[list[float]] = []
+        self.saved: list[tuple[object, str, object]] = []
+
+    def restore(self) -> None:
+        """Put the original functions back (latest first)."""
+        for owner, name, fn in reversed(self.saved):
+            setattr(owner, name, fn)
+        self.saved.clear()
 
     def wrap(self, owner, name: str, label: str) -> None:
         fn = getattr(owner, name)
+        self.saved.append((owner, name, fn))
         split = self
 
         def timed(*a, **k):
@@ -265,6 +273,20 @@ class _Split:
         setattr(owner, name, timed)
 
 
+def _split_targets():
+    import umr_pin.retarget.retargeter as rmod
+    import umr_pin.retarget.step as smod
+    from umr_pin.retarget.contacts import SelfContactMapper
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.retarget.targets import TargetMap
+
+    return [(BoundPoints, "evaluate", "fk_jacobians"), (BoundPoints, "positions", "fk_jacobians"),
+            (smod, "stack_residuals", "assembly"), (StepQP, "solve", "qp"), (FloorCollision, "rows", "collision"),
+            (SelfCollision, "rows", "collision"), (FloorPoints, "rows", "floor_points"),
+            (TargetMap, "chunk", "targets"), (rmod, "ground_map", "contacts"), (SelfContactMapper, "__call__", "contacts"),
+            (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection")]
+
+
 def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True) -> dict[str, float]:
     """Stage II on G1 with the built-in demo (segmented, 456 selected points), floor and
     self-collision on, one thread.  Returns frames/s of the whole run (targets, contacts, passes,
@@ -272,12 +294,8 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     import dataclasses
     import time
 
-    import umr_pin.retarget.retargeter as rmod
-    import umr_pin.retarget.step as smod
-    from umr_pin.retarget.contacts import SelfContactMapper
     from umr_pin.retarget.retargeter import Retargeter
     from umr_pin.retarget.settings import RetargetSettings
-    from umr_pin.retarget.targets import TargetMap
     from umr_pin.robot.model import RobotModel
     from umr_pin.sources.demo import demo_motion
 
@@ -289,36 +307,35 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     settings = dataclasses.replace(RetargetSettings(), mode=mode)
     rt = Retargeter(robot, corr, settings)
     sp = _Split()
-    if split:
-        sp.wrap(BoundPoints, "evaluate", "fk_jacobians")
-        sp.wrap(BoundPoints, "positions", "fk_jacobians")
-        sp.wrap(smod, "stack_residuals", "assembly")
-        sp.wrap(StepQP, "solve", "qp")
-        sp.wrap(FloorCollision, "rows", "collision")
-        sp.wrap(SelfCollision, "rows", "collision")
-        sp.wrap(FloorPoints, "rows", "floor_points")
-        sp.wrap(TargetMap, "chunk", "targets")
-        sp.wrap(rmod, "ground_map", "contacts")
-        sp.wrap(SelfContactMapper, "__call__", "contacts")
-        sp.wrap(rmod, "filter_trajectory", "filter")
-        sp.wrap(Retargeter, "project", "projection")
+    passes = 2 if mode == "bidirectional" else 1
+    T = motion.n_frames
     t_src = time.perf_counter()
     for _ in motion.chunks(chunk_size=settings.targets.chunk_size):
         pass
     t_src = time.perf_counter() - t_src
-    t0 = time.perf_counter()
-    res = rt.run(motion, progress=False)
-    wall = time.perf_counter() - t0
-    T = motion.n_frames
-    out = {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * (
-        2 if mode == "bidirectional" else 1), 1e-9), f"{mode}_frames": float(T),
-        f"{mode}_source_vertices_ms_per_frame": t_src / T * 1e3,
-        f"{mode}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
-    for k, v in sp.total.items():
-        out[f"{mode}_{k}_ms_per_frame"] = v / T * 1e3
-    if split:
-        accounted = sum(sp.total.values()) + t_src * (2 if mode == "bidirectional" else 1)
-        out[f"{mode}_other_python_ms_per_frame"] = (wall - accounted) / T * 1e3
+    # headline: best of 2 plain runs (no timers)
+    wall = np.inf
+    for _ in range(2):
+        t0 = time.perf_counter()
+        res = rt.run(motion, progress=False)
+        wall = min(wall, time.perf_counter() - t0)
+    out = {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * passes, 1e-9),
+           f"{mode}_frames": float(T), f"{mode}_selected_points": float(len(rt.selection)),
+           f"{mode}_source_vertices_ms_per_frame": t_src / T * 1e3,
+           f"{mode}_iterations_per_frame": float(np.mean(res.extras["iterations"])),
+           f"{mode}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
+    if split:  # one more run with exclusive timers around the parts (adds ~1 us per wrapped call)
+        for owner, name, label in _split_targets():
+            sp.wrap(owner, name, label)
+        t0 = time.perf_counter()
+        rt.run(motion, progress=False)
+        wall_split = time.perf_counter() - t0
+        sp.restore()
+        for k, v in sp.total.items():
+            out[f"{mode}_split_{k}_ms_per_frame"] = v / T * 1e3
+        accounted = sum(sp.total.values()) + t_src * passes
+        out[f"{mode}_split_source_vertices_ms_per_frame"] = t_src * passes / T * 1e3
+        out[f"{mode}_split_other_python_ms_per_frame"] = (wall_split - accounted) / T * 1e3
     return out
 
 

@@ -140,7 +140,10 @@ class SelfContactMapper:
         ia, ib = np.nonzero(D2 <= st.tau * st.tau)
         d2 = D2[ia, ib]
         if len(d2) > st.self_topk:
-            keep = np.lexsort((ib, ia, d2))[: st.self_topk]
+            # the k closest (argpartition, O(n)); ties at the k-th distance resolved by index order
+            kth = np.partition(d2, st.self_topk - 1)[st.self_topk - 1]
+            cand = np.flatnonzero(d2 <= kth)
+            keep = cand[np.lexsort((ib[cand], ia[cand], d2[cand]))[: st.self_topk]]
             ia, ib, d2 = ia[keep], ib[keep], d2[keep]
         w = np.ones(len(ia))
         # closest pair of every allowed segment pair (a, b): block minima by reduceat, then the first
