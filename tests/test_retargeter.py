@@ -202,3 +202,7 @@ def test_a_broken_source_frame_is_held_and_flagged(scene):
     assert res.frame_flags[3] & 1 and not (res.frame_flags[[2, 4]] & 1).any()
     assert np.array_equal(res.qpos[3], res.qpos[2]) and np.isfinite(res.qpos).all()
     assert _errors(SimpleNamespace(**{**vars(scene), "Q": scene.Q[[5]]}), res.qpos[[5]])[1] < 0.01
+    # frames the source marks invalid are held the same way
+    marked = dataclasses.replace(scene.motion.with_frames(np.arange(6)), valid=np.array([1, 1, 0, 1, 1, 1], bool))
+    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs).run(marked, progress=False)
+    assert res.frame_flags[2] & 1 and np.array_equal(res.qpos[2], res.qpos[1])

@@ -287,10 +287,11 @@ class Retargeter:
         return res
 
     def _hold(self, state: _PassState) -> FrameResult:
-        """A frame whose source is not finite (NaN / inf vertices): keep the previous pose (the
+        """A frame whose source is not finite (NaN / inf vertices) or that the source marks invalid
+        (``motion.valid``): keep the previous pose (the
         correspondence T-pose before the first solved frame), flag it (1) and give it cost 0 so it
         does not steer the bidirectional selection."""
-        log.warning("a source frame has non-finite vertices; holding the previous pose (flag 1)")
+        log.warning("a source frame is invalid or has non-finite vertices; holding the previous pose (flag 1)")
         q = self._tpose.copy() if state.q_prev is None else state.q_prev.copy()
         if state.q_prev is not None:
             state.q_prev2, state.q_prev = state.q_prev, q
@@ -302,13 +303,17 @@ class Retargeter:
         Q = np.empty((T, self.model.nq))
         cost, flags, iters = np.empty(T), np.zeros(T, dtype=np.int64), np.zeros(T, dtype=np.int64)
         state = _PassState(self)
+        valid = None if getattr(motion, "valid", None) is None else np.asarray(motion.valid, dtype=bool)
         cs = self.settings.targets.chunk_size
         t0, done = time.perf_counter(), 0
         for s in range(0, T, cs):
             rows = order[s:s + cs]
             tg = tmap.chunk(motion.vertices(ids[rows]))
             for k, row in enumerate(rows.tolist()):
-                r = self._frame(state, tg, k, int(ids[row]))
+                if valid is not None and not valid[ids[row]]:
+                    r = self._hold(state)  # the source marks the frame invalid
+                else:
+                    r = self._frame(state, tg, k, int(ids[row]))
                 Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
             done += len(rows)
             if progress:
