@@ -1,7 +1,28 @@
-"""Speed of the Stage II building blocks on the Unitree G1 29-dof (example-robot-data).
+"""Speed of Stage II on the Unitree G1 29-dof: the building blocks, and the whole Retargeter.
 
-Run: ``python scripts/bench_retarget.py`` (prints one line per measurement, milliseconds, best of
-several repeats: the machine is shared).  ``bench()`` returns the numbers as a dict.
+Run: ``python scripts/bench_retarget.py`` (blocks: one line per measurement, milliseconds, best of
+several repeats: the machine is shared) or ``python scripts/bench_retarget.py --stage2 [--memory]``
+(end to end on the built-in demo: :func:`bench_targets`, :func:`bench_stage2`, :func:`bench_memory`).
+Every function returns its numbers as a dict.
+
+Measured 2026-12-12 on this 2-core machine shared with other sessions (load average 2.5-3.5), one
+thread, demo (241 frames, 13.7k vertices), 449 selected points of a 4096-point stand-in
+correspondence, floor points + floor collision + self-collision on, 1.9 Gauss-Newton iterations per
+frame:
+
+    targets alone (transport, T-pose-offset normals, pelvis, heading)      2900-3900 frames/s
+    sequential, whole run incl. filter + projection, without the source    ~62 frames/s (16 ms)
+    sequential, including the source's own vertex posing (3-6 ms/frame)    ~46 frames/s
+    bidirectional, without / with the source                               ~50 / ~34 frames/s
+    split, ms per frame (sequential): contacts 2.4, FK+Jacobians 2.0, residual assembly 1.9,
+        collision (coal on the CollisionSet, once per frame) 2.0, QP (ProxSuite + trust region)
+        2.2, targets 0.3, projection 0.4, filter 0.01, other Python 0.4
+    memory: peak RSS unchanged (+0.01 MB per 1000 frames) over a 3000-frame clip (~1.1 GB
+        total, mostly the loaded robot meshes and body model): a 10-minute clip stays well
+        under 2 GB.
+
+The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
+work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
 
 from __future__ import annotations
