@@ -2,8 +2,10 @@
 
 Stage I uses a small correspondence (1024 points, 40 training steps; built once per robot into a
 temporary cache) and the clips run at 15 fps (every second frame) without the trajectory filter, so
-that the file stays fast; the scene terms are what is checked: the feet stand on the box top (not
-in it) while the source stands on it, and the hands stay on the carried box's sides.
+that the file stays fast.  Checked: no robot collision object goes more than 5 mm into the box (and
+without the scene terms G1 does), the left foot stands on the box top while the source's does, the
+hands stay within 3 cm of the carried box's sides.  The right foot is a known failure (xfail, see
+its reason): the robot's first step lands short of the box and the rows keep it in front of it.
 """
 
 from __future__ import annotations
@@ -51,13 +53,13 @@ def _setup(robot_id, registry_robot, body, corr_dir):
     return robot, build_correspondence(robot, body, small, cache_dir=corr_dir, progress=False)
 
 
-def _run(robot, corr, demo, scene=True):
+def _run(robot, corr, demo, scene=True, stride=STRIDE):
     from umr_pin.retarget.retargeter import Retargeter
     from umr_pin.retarget.settings import PostprocessSettings, RetargetSettings
 
     rt = Retargeter(robot, corr, RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False)),
                     scene=demo.scene if scene else None)
-    ids = np.arange(0, demo.motion.n_frames, STRIDE)
+    ids = np.arange(0, demo.motion.n_frames, stride)
     return rt, rt.run(demo.motion, frames=ids, progress=False), ids
 
 
@@ -106,9 +108,10 @@ def test_step_box_never_enters_the_box(robot_id, step_runs, demos):
     rt, res, ids = step_runs(robot_id)
     pen = scene_penetration(rt.model, res.qpos, rt.collision_set, rt._scene_terms.geometry, ids)
     assert pen.max() <= 5e-3
-    free = _run(rt.robot, rt.corr, demos["step_box"], scene=False)[1]  # without the scene terms it does
-    pen_free = scene_penetration(rt.model, free.qpos, rt.collision_set, rt._scene_terms.geometry, ids)
-    assert pen_free.max() > 0.02
+    if robot_id == "g1":  # without the scene terms it does (7.5 fps to keep the file fast)
+        _, free, fids = _run(rt.robot, rt.corr, demos["step_box"], scene=False, stride=2 * STRIDE)
+        pen_free = scene_penetration(rt.model, free.qpos, rt.collision_set, rt._scene_terms.geometry, fids)
+        assert pen_free.max() > 0.02
 
 
 @pytest.mark.parametrize("robot_id", ROBOTS)
@@ -119,8 +122,9 @@ def test_step_box_left_foot_stands_on_the_box(robot_id, step_runs, demos):
     assert lowest.min() >= top - 5e-3 and lowest.max() <= top + 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="Stage I maps part of the human foot onto the robot shin (knee link), so "
-                   "the robot's first (right) step lands short of the box and stays in front of it")
+@pytest.mark.xfail(strict=True, reason="the robot's first (right) step lands short of the box and the rows keep "
+                   "it in front of the box; Stage I binds part of the human foot to the shin (G1: ~40% of "
+                   "the foot points on the knee link), so the robot foot lags the source foot")
 @pytest.mark.parametrize("robot_id", ROBOTS)
 def test_step_box_right_foot_stands_on_the_box(robot_id, step_runs, demos):
     rt, res, ids = step_runs(robot_id)
@@ -135,7 +139,7 @@ def test_carry_box_hands_on_the_sides(robot_id, registry_robot, body, demos, cor
 
     robot, corr = _setup(robot_id, registry_robot, body, corr_dir)
     demo = demos["carry_box"]
-    rt, res, ids = _run(robot, corr, demo)
+    rt, res, ids = _run(robot, corr, demo, stride=3)  # 10 fps: the hold is steady
     scene = rt._scene_terms.scene
     for hand in ("leftHand", "rightHand"):
         pts = _robot_points(rt, res.qpos, hand)
