@@ -6,6 +6,12 @@ Measures: the environment contact map (456 source points vs 1024 samples, cKDTre
 for a moving object, reused for a static scene), the contact residual (128 rows), the penetration
 rows of G1's collision set against a box (coal), the CoACD split of an L-shaped mesh, and the
 step_box demo through the Retargeter with and without the scene (15 fps, no filter).
+
+Measured 2026-12-12 on the shared 2-core machine (other engineers' jobs running), --repeat 30:
+contact map 0.29 ms (0.12 ms with the static scene's tree reused), contact residual (128 points)
+0.02 ms, penetration rows (G1 feet on a box: 60 rows = witness + 4 plane rows per pair) 2.7 ms,
+CoACD on an L-shaped mesh 0.75 s (2 parts), step_box on G1 18.5 ms per frame with the scene and
+18.5 ms without (the difference is within the noise of the loaded machine).
 """
 
 from __future__ import annotations
@@ -34,8 +40,16 @@ def bench(repeat: int = 50) -> dict:
     from umr_pin.retarget.points import BoundPoints
     from umr_pin.robot.collision import CollisionSet
     from umr_pin.robot.model import RobotModel
-    from umr_pin.scene import Scene, SceneGeometry, SceneObject, box_mesh, convex_parts, identity_poses, sample_scene
-    from umr_pin.scene import with_convex_parts
+    from umr_pin.scene import (
+        Scene,
+        SceneGeometry,
+        SceneObject,
+        box_mesh,
+        convex_parts,
+        identity_poses,
+        sample_scene,
+        with_convex_parts,
+    )
 
     rng = np.random.default_rng(0)
     out: dict = {}

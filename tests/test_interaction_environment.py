@@ -125,7 +125,7 @@ def test_solve_keeps_the_foot_out_of_the_box(g1, collision_set):
     cs = collision_set
     fl = cs.floor_distances(q0)
     foot = int(np.argmin(fl.phi))
-    x, y = fl.points[foot, :2]
+    x, _y = fl.points[foot, :2]
     # a 10 cm box under the feet; the foot is pulled 5 cm into it
     geo = SceneGeometry.build(_box_scene([x + 0.05, 0.0, 0.05], extents=(0.6, 0.8, 0.1)))
     lim_q = q0.copy()

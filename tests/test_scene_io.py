@@ -115,7 +115,7 @@ def test_scaling_matches_the_target_map(rng):
     for t in range(3):
         # the scaled object's world vertices are the scaled world vertices (x -> c + s (x - c))
         np.testing.assert_allclose(scaled.world_vertices(t), c + s * (obj.world_vertices(t) - c), atol=1e-12)
-    R, p = obj.pose(1)
+    R, _p = obj.pose(1)
     np.testing.assert_allclose(R, quat_xyzw_to_matrix(P[1, 3:]))
 
 

@@ -130,7 +130,7 @@ class EnvironmentMap:
     strength: np.ndarray
 
     def __len__(self) -> int:
-        return int(len(self.index))
+        return len(self.index)
 
 
 def environment_map(source: np.ndarray, env_points: np.ndarray, settings: EnvironmentSettings = EnvironmentSettings(),
@@ -261,7 +261,6 @@ class EnvironmentCollision:
         cs, P = self.collision_set, self.parts
         pin.computeJointJacobians(model, data, q)
         cs.update(q)
-        n = cs.n_objects
         objs = cs.objects
         H = np.array([data.oMi[o.joint_id].homogeneous for o in objs])
         centres = np.einsum("nij,nj->ni", H[:, :3, :3], np.array([o.center for o in objs])) + H[:, :3, 3]

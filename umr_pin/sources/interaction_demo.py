@@ -197,7 +197,7 @@ def step_box(body: AnnyBody, pace: float = STEP_PACE) -> InteractionDemo:
             _swing(3.85 * k, True, 60.0, 110.0), _stand(4.2 * k), _stand(4.8 * k)]
     spans = {"Left": ((0.0, 1.2 * k, 0.0), (1.9 * k, 2.8 * k, H), (3.5 * k, 4.8 * k, 0.0)),
              "Right": ((0.0, 0.5 * k, 0.0), (1.2 * k, 3.5 * k, H), (4.2 * k, 4.8 * k, 0.0))}
-    L, p, feet, times = _author(body, keys, spans, 4.8 * k)
+    L, p, feet, _times = _author(body, keys, spans, 4.8 * k)
     # the box spans the on-box footprints
     on_box = {s: feet[s][0] & (feet[s][2] > 0) for s in feet}
     foot_xy = []
@@ -264,11 +264,10 @@ HOLD = _hold_pose()
 
 
 def _hand_points(body: AnnyBody, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(T, 3) inner points of the left and right hands: the hand vertex nearest the body's midline
-    plane of each frame (the hand surface that touches the box side)."""
+    """(T, 3) inner points of the left and right hands: per frame the hand vertex with the smallest
+    |y| (nearest the midline plane; the clip walks along +x), the surface that touches the box side."""
     seg = body.segment_labels()
     lh, rh = np.flatnonzero(seg == INDEX["leftHand"]), np.flatnonzero(seg == INDEX["rightHand"])
-    # inner side: the palm-centre region (vertices within 4 cm of the hand's centroid along its length)
     out = []
     for ids, sign in ((lh, 1.0), (rh, -1.0)):
         y = V[:, ids, 1] * sign
