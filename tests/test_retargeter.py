@@ -12,7 +12,7 @@ import pytest
 
 from umr_pin.io.result import RetargetResult
 from umr_pin.retarget.constraints import FloorPoints
-from umr_pin.retarget.retargeter import Retargeter, _OncePerFrame
+from umr_pin.retarget.retargeter import Retargeter, _OncePerFrame, link_hull_corners
 from umr_pin.retarget.settings import PostprocessSettings, RetargetSettings
 from umr_pin.sources.motion import SurfaceMotion
 
@@ -51,7 +51,8 @@ def scene(registry_robot):
                            pose_fn=lambda ids: mesh[ids],
                            provenance={"path": "robot-surface", "format": "synthetic", "hash": "abc"})
     cs = CollisionSet(robot)
-    return SimpleNamespace(robot=robot, surf=surf, corr=corr, Q=Q, mesh=mesh, motion=motion, cs=cs)
+    hull = link_hull_corners(robot)
+    return SimpleNamespace(robot=robot, surf=surf, corr=corr, Q=Q, mesh=mesh, motion=motion, cs=cs, hull=hull)
 
 
 def _errors(scene, qpos):
@@ -65,7 +66,7 @@ def _errors(scene, qpos):
 
 @pytest.fixture(scope="module")
 def sequential(scene):
-    rt = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs)
+    rt = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs, floor_hull=scene.hull)
     return rt, rt.run(scene.motion, progress=False)
 
 
@@ -86,7 +87,7 @@ def test_recovers_a_known_trajectory(scene, sequential):
 
 def test_same_output_twice_and_round_trip(scene, sequential, tmp_path):
     _, res = sequential
-    again = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs).run(
+    again = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs, floor_hull=scene.hull).run(
         scene.motion, progress=False)
     # equal up to BLAS summation order (alignment-dependent kernels differ in the last bit)
     assert np.allclose(res.qpos, again.qpos, rtol=0, atol=1e-10)
@@ -98,7 +99,7 @@ def test_same_output_twice_and_round_trip(scene, sequential, tmp_path):
 
 def test_bidirectional_recovers_and_frame_subset(scene):
     s = RetargetSettings(mode="bidirectional")
-    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull)
     frames = np.arange(2, 14)
     res = rt.run(scene.motion, frames=frames, progress=False)
     sub = SimpleNamespace(**{**vars(scene), "Q": scene.Q[frames]})
@@ -109,7 +110,7 @@ def test_bidirectional_recovers_and_frame_subset(scene):
 
 def test_streaming_step_equals_the_unfiltered_run(scene):
     s = RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False))
-    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull)
     frames = np.arange(6)
     batch = rt.run(scene.motion, frames=frames, progress=False).qpos
     rt.begin(scene.motion.template, scene.motion.faces)
@@ -122,7 +123,7 @@ def test_rows_reused_within_a_frame_are_first_order(scene, rng):
     robot = scene.robot
     model = robot.model
     data = model.createData()
-    rt = Retargeter(robot, scene.corr, RetargetSettings(), collision_set=scene.cs)
+    rt = Retargeter(robot, scene.corr, RetargetSettings(), collision_set=scene.cs, floor_hull=scene.hull)
     n = len(rt.all_points)
     block = FloorPoints(rt.all_points, band=10.0, max_rows=n)  # every point a row
 
@@ -159,7 +160,7 @@ def test_projection_lifts_a_pose_out_of_the_floor(scene, sequential):
 
 def test_settings_change_the_solver(scene):
     s = dataclasses.replace(RetargetSettings(), contacts=dataclasses.replace(RetargetSettings().contacts, anchors=False))
-    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs)
+    rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull)
     assert rt.run(scene.motion, frames=np.arange(3), progress=False).settings["contacts"]["anchors"] is False
 
 
@@ -198,11 +199,26 @@ def test_a_broken_source_frame_is_held_and_flagged(scene):
     motion = SurfaceMotion(template=scene.motion.template, faces=scene.motion.faces, segments=None, fps=30.0,
                            n_frames=6, pose_fn=lambda ids: bad[ids])
     s = RetargetSettings(postprocess=PostprocessSettings(filter=False, project=False))
-    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs).run(motion, progress=False)
+    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull).run(motion, progress=False)
     assert res.frame_flags[3] & 1 and not (res.frame_flags[[2, 4]] & 1).any()
     assert np.array_equal(res.qpos[3], res.qpos[2]) and np.isfinite(res.qpos).all()
     assert _errors(SimpleNamespace(**{**vars(scene), "Q": scene.Q[[5]]}), res.qpos[[5]])[1] < 0.01
     # frames the source marks invalid are held the same way
     marked = dataclasses.replace(scene.motion.with_frames(np.arange(6)), valid=np.array([1, 1, 0, 1, 1, 1], bool))
-    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs).run(marked, progress=False)
+    res = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull).run(marked, progress=False)
     assert res.frame_flags[2] & 1 and np.array_equal(res.qpos[2], res.qpos[1])
+
+
+def test_hull_corners_find_the_lowest_point_of_the_geometry(scene, rng):
+    from umr_pin.evaluate.geometry import hull_points
+
+    robot = scene.robot
+    hp = hull_points(robot)
+    data = robot.model.createData()
+    assert len(scene.hull) < len(hp.local) / 4  # a subsample
+    for k in range(5):
+        q = scene.Q[4 * k].copy()
+        q[7:] = np.clip(q[7:] + rng.normal(scale=0.5, size=robot.nq - 7), robot.lower, robot.upper)
+        exact = hp.world(robot.model, data, q)[:, 2].min()
+        pin.forwardKinematics(robot.model, data, q)
+        assert 0.0 <= scene.hull.positions(data)[:, 2].min() - exact < 2e-3

@@ -16,8 +16,8 @@ Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state
      tracking, ground contact, no-slip anchors (entering points anchor at their robot position at
      q_init with z = z_floor; the first frame of a pass only seeds the anchors from its solution),
      self-contact pairs, velocity and acceleration smoothness over joints AND root; hard rows joint
-     limits (box), the trust region, floor clearance of the lowest correspondence points and of the
-     CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin).
+     limits (box), the trust region, floor clearance of the lowest correspondence points and link
+     hull corners (:func:`link_hull_corners`) and of the CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin).
 
 Bidirectional mode merges both passes with the Viterbi selection of :mod:`.dp` over the frame costs
 measured AFTER each frame's last step (continuity over joints and root).  Then the LQR filter
@@ -103,6 +103,41 @@ class _PassState:
         self.q_prev2: np.ndarray | None = None
 
 
+#: At most this many hull vertices per link join the floor-clearance points.
+FLOOR_HULL_POINTS_PER_LINK = 128
+
+
+def link_hull_corners(robot, per_link: int = FLOOR_HULL_POINTS_PER_LINK) -> BoundPoints:
+    """Per link, up to ``per_link`` vertices of the convex hull of the link's geometry, as bound
+    points (farthest-point subsample of the hull vertices of
+    :func:`umr_pin.evaluate.geometry.hull_points`, the geometry the floor metric reads; the subsample
+    starts at the lowest T-pose vertex, and FPS keeps the extreme corners first).
+
+    Why: the correspondence points alone are too sparse for floor clearance: on a tilted G1 foot the
+    visual mesh's corner went 15 mm below the lowest correspondence point (and below the collision
+    spheres) on a CMU clip; with these corners the clip stays within 1 mm.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    from umr_pin.evaluate.geometry import hull_points
+    from umr_pin.retarget.selection import farthest_point_sampling_nd
+
+    hp = hull_points(robot)
+    jids, locs = [], []
+    for j in np.unique(hp.joint):
+        v = hp.local[hp.joint == j]
+        try:
+            v = v[ConvexHull(v).vertices] if len(v) > 4 else v
+        except QhullError:
+            pass
+        if len(v) > per_link:
+            v = v[farthest_point_sampling_nd(v, per_link, start=int(np.argmin(v[:, 2])))]
+        jids.append(np.full(len(v), j, dtype=np.int64))
+        locs.append(v)
+    lp = np.concatenate(locs)
+    return BoundPoints(np.concatenate(jids), lp, np.tile([0.0, 0.0, 1.0], (len(lp), 1)))
+
+
 class _OncePerFrame:
     """A constraint block linearised once per frame, at the warm start q_0 of the frame.
 
@@ -144,10 +179,11 @@ class Retargeter:
         scene: optional :class:`~umr_pin.scene.Scene` (source size): adds the environment contact
             map and robot-scene penetration rows of :mod:`.environment` to every frame.
         environment: settings of those blocks (:class:`~.environment.EnvironmentSettings`).
+        floor_hull: prebuilt :func:`link_hull_corners` of the robot (built here when None).
     """
 
     def __init__(self, robot, correspondence, settings: RetargetSettings | None = None,
-                 collision_set=None, scene=None, environment=None) -> None:
+                 collision_set=None, scene=None, environment=None, floor_hull: BoundPoints | None = None) -> None:
         corr = correspondence
         settings = settings or RetargetSettings()
         if hasattr(corr, "check_robot"):
@@ -173,6 +209,13 @@ class Retargeter:
         self.points = BoundPoints(jid[sel], lp[sel], ln[sel])
         self.points.check_model(model)
         self.all_points = BoundPoints(jid, lp, ln)
+        # floor clearance over the correspondence points AND the links' hull corners
+        self.floor_points = self.all_points
+        if st.constraints.floor_points:
+            hull = link_hull_corners(robot) if floor_hull is None else floor_hull
+            self.floor_points = BoundPoints(np.concatenate([jid, hull.joint_ids]),
+                                            np.concatenate([lp, hull.local_positions]),
+                                            np.concatenate([ln, hull.local_normals]))
         lo, hi = np.full(model.nq, -np.inf), np.full(model.nq, np.inf)
         lo[ROOT_NQ:], hi[ROOT_NQ:] = robot.lower, robot.upper
         self.limits = JointLimits(lo, hi)
@@ -201,7 +244,7 @@ class Retargeter:
         c = self.settings.constraints
         out: list = []
         if c.floor_points:
-            out.append(FloorPoints(self.all_points, c.z_floor, c.floor_band, c.floor_max_rows))
+            out.append(FloorPoints(self.floor_points, c.z_floor, c.floor_band, c.floor_max_rows))
         if c.floor_collision or c.self_collision:
             from umr_pin.robot.collision import CollisionSet
 
@@ -330,7 +373,7 @@ class Retargeter:
         data = self._vdata
         if cst.floor_points:
             pin.forwardKinematics(self.model, data, q)
-            z = self.all_points.positions(data)[:, 2]
+            z = self.floor_points.positions(data)[:, 2]
             worst = max(worst, cst.z_floor - float(z.min()))
         cs = self.collision_set
         if cs is not None:
