@@ -5,18 +5,19 @@ several repeats: the machine is shared) or ``python scripts/bench_retarget.py --
 (end to end on the built-in demo: :func:`bench_targets`, :func:`bench_stage2`, :func:`bench_memory`).
 Every function returns its numbers as a dict.
 
-Measured 2026-12-12 on this 2-core machine shared with other sessions (load average 2.5-3.5), one
-thread, demo (241 frames, 13.7k vertices), 449 selected points of a 4096-point stand-in
-correspondence, floor points + floor collision + self-collision on, 1.9 Gauss-Newton iterations per
-frame:
+Measured 2026-12-12 on this 2-core machine shared with other sessions (load average 2.5-3.5; the
+numbers move by up to 2x between runs), one thread, demo (241 frames, 13.7k vertices), 449
+selected points of a 4096-point stand-in correspondence, floor points (correspondence points + link
+hull corners) + floor collision + self-collision on, 1.9 Gauss-Newton iterations per frame:
 
-    targets alone (transport, T-pose-offset normals, pelvis, heading)      2900-3900 frames/s
-    sequential, whole run incl. filter + projection, without the source    ~62 frames/s (16 ms)
-    sequential, including the source's own vertex posing (3-6 ms/frame)    ~46 frames/s
-    bidirectional, without / with the source                               ~50 / ~34 frames/s
-    split, ms per frame (sequential): contacts 2.4, FK+Jacobians 2.0, residual assembly 1.9,
-        collision (coal on the CollisionSet, once per frame) 2.0, QP (ProxSuite + trust region)
-        2.2, targets 0.3, projection 0.4, filter 0.01, other Python 0.4
+    targets alone (transport, T-pose-offset normals, pelvis, heading)      2900-4200 frames/s
+    sequential, whole run incl. filter + projection, without the source    47-74 frames/s
+    sequential, including the source's own vertex posing (2.7-6 ms/frame)  42-62 frames/s
+    bidirectional, without the source                                      28-54 frames/s
+    split, ms per frame (sequential, best run): contacts 2.2, FK+Jacobians 2.0-2.7, residual
+        assembly 1.8-1.9, collision (coal on the CollisionSet, once per frame) 1.9-2.0, QP
+        (ProxSuite + trust region) 2.2-2.5, targets 0.3, projection 0.4-0.5, filter 0.01,
+        other Python 0.4-1.1
     memory: peak RSS unchanged (+0.01 MB per 1000 frames) over a 3000-frame clip (~1.1 GB
         total, mostly the loaded robot meshes and body model): a 10-minute clip stays well
         under 2 GB.
