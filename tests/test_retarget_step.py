@@ -72,9 +72,9 @@ def test_sequence_with_collision_rows_keeps_the_warm_start(registry_robot):
     # with the retired CollisionChecker hulls; the robot's CollisionSet now gives the rows.)
     import coal
 
-    from umr_pin.robot.collision import CollisionSet
     from umr_pin.retarget.constraints import FloorCollision, SelfCollision
     from umr_pin.retarget.smoothness import AccelerationSmoothness
+    from umr_pin.robot.collision import CollisionSet
 
     rng = np.random.default_rng(0)
     robot = registry_robot("g1")
