@@ -49,3 +49,17 @@ def test_template_order_sorts_up_then_forward_then_left(rng):
     q = p[template_order(p)]
     keys = [tuple(r) for r in q[:, [2, 0, 1]]]
     assert keys == sorted(keys)
+
+
+def test_proportional_warp_maps_floor_pelvis_and_top():
+    from umr_pin.correspondence.canonical import proportional_warp
+
+    human, robot = (-0.51, 0.49), (-0.60, 0.40)
+    pts = np.array([[0.1, 0.2, -0.51], [0.0, 0.0, 0.0], [0.3, -0.1, 0.49], [0.0, 0.0, -0.255]])
+    out = proportional_warp(pts, human, robot)
+    np.testing.assert_allclose(out[:, 2], [-0.60, 0.0, 0.40, -0.30])
+    np.testing.assert_array_equal(out[:, :2], pts[:, :2])
+    # the inverse warp brings them back
+    np.testing.assert_allclose(proportional_warp(out, robot, human), pts)
+    with pytest.raises(InputError):
+        proportional_warp(pts, (0.1, 0.5), robot)

@@ -11,7 +11,9 @@ of the small N):
   alignment and closest-point snapping only) has coverage 0.63 / 0.80 and Chamfer 0.021 / 0.016 on
   G1 / GR1T2 (and passes the semantic check already), so these bounds are what fails when training
   does not work;
-* no link with more than 2 % of the surface area without points.
+* no link with more than 2 % of the surface area without points;
+* feet beyond the ankle (``semantic_distal``) >= 0.75: the default proportional alignment gives
+  0.78-0.94 here, the plain pelvis centring 0.61-0.75 (0.61 / 0.69 on Talos), which fails.
 """
 
 import numpy as np
@@ -25,6 +27,7 @@ SETTINGS = TrainSettings(num_points=512, steps=100, lr=3e-3)
 MIN_SHARE = 0.90
 MIN_COVERAGE = 0.85
 MAX_CHAMFER = 0.013
+MIN_DISTAL_FOOT = 0.75
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +55,8 @@ def test_semantic_sanity(robot_id, anny, tmp_path):
     assert q["coverage"] >= MIN_COVERAGE, (robot_id, q["coverage"])
     assert q["chamfer"] <= MAX_CHAMFER, (robot_id, q["chamfer"])
     assert q["uncovered_links"] == [], (robot_id, q["uncovered_links"])
+    for foot in ("leftFoot", "rightFoot"):
+        assert q["semantic_distal"][foot] >= MIN_DISTAL_FOOT, (robot_id, q["semantic_distal"])
     # Left stays left: human points of the left side land left (+y) of the robot's pelvis at the T-pose.
     mid = robot_pelvis(robot)[1][1]
     left = np.isin(c.segments, [i for s, i in INDEX.items() if s.startswith("left")])

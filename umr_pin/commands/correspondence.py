@@ -37,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also write the quality report here (it is always written next to the cache)")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="folder of the correspondence cache (default: cache_dir()/correspondence, see umr_pin.paths)")
-    p.add_argument("--centre", default="pelvis", choices=("pelvis", "mid-height"),
-                   help="vertical centre of the canonical frame (default pelvis; mid-height places feet better, "
-                        "see umr_pin.correspondence.build)")
+    p.add_argument("--centre", default="proportional", choices=("proportional", "pelvis", "mid-height"),
+                   help="canonical alignment of the two clouds (default proportional: pelvis centre, human "
+                        "proportions warped onto the robot's so feet meet feet; see umr_pin.correspondence.build)")
     p.add_argument("--points", type=int, default=None, metavar="N",
                    help="correspondence points N (default 4096)")
     p.add_argument("--steps", type=int, default=None, metavar="S",

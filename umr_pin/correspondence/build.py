@@ -18,20 +18,20 @@
    :func:`umr_pin.robot.surface.corner_smoothed_normals`. Human points are the samples themselves
    (exactly on their template triangle). Pair i shares the human point's segment label.
 
-Centring (measured Anny -> robot, N = 4096, :meth:`TrainSettings.fast`; "distal" = share of foot
-points beyond the ankle, :func:`~.quality.semantic_joint_sets` with ``distal=True``). Both clouds
-are divided by their own height, so only the vertical centre decides which heights meet before
-training. The robots' pelvis joint sits higher than the human's hips (z / height: G1 0.60, Talos
-0.62, iCub 0.57, GR1T2 0.56 against Anny's hips-segment mean 0.51), so with ``centre="pelvis"`` the
-human feet start on the robot shins, and training only partly moves them: every checked segment of
-the 95 % criterion (feet beyond the knee) is at 1.00 on G1, Talos, iCub and GR1T2, but distal feet are
-only 0.59 / 0.63 (G1), 0.54 / 0.52 (Talos), 0.73 / 0.72 (GR1T2). ``centre="mid-height"`` (the middle
-of each body's z extent, so floor meets floor and top meets top) gives distal feet 0.93 / 0.95,
-0.95 / 0.95, 0.89 / 0.90, iCub 0.97 / 0.95 and a lower Chamfer, but the head drops to 0.944 (Talos)
-and 0.939 (GR1T2), below the 95 % criterion; centring at the hip joints instead gives Talos feet 1.00
-but head 0.61. ``"pelvis"`` (what the spec prescribes) stays the default; ``"mid-height"`` is the
-option when foot placement matters more than the head. An edge weight of 1.0 instead of 0.4 also
-raises distal feet (G1 pelvis: 0.73 / 0.73, same Chamfer) but not enough to change the default.
+Centring (measured Anny -> robot, :meth:`TrainSettings.fast`; "distal" = share of foot points
+beyond the ankle, :func:`~.quality.semantic_joint_sets` with ``distal=True``). Both clouds are
+divided by their own height and centred at their pelvis, but the robots' pelvis joint sits higher
+than the human's hips (z / height: G1 0.60, Talos 0.62, iCub 0.57, GR1T2 0.56 against Anny's 0.51),
+so with ``centre="pelvis"`` the human feet start on the robot shins and training only partly moves
+them: distal feet 0.68 / 0.61 (G1), 0.65 / 0.68 (Talos) at N = 2048 (0.59 / 0.63 and 0.54 / 0.52 at
+N = 4096), and on G1 about 40 % of the human foot points drove the robot's knee link in Stage II.
+``centre="proportional"`` (the default) keeps the pelvis centre and warps the canonical human cloud
+vertically, piecewise linearly, so that floor meets floor, pelvis meets pelvis and top meets top
+(:func:`~.canonical.proportional_warp`; automatic from both meshes, no per-robot ratio): distal feet
+0.89 / 0.91 (G1), 0.97 / 0.90 (Talos), 0.86 / 0.88 (GR1T2), 0.94 / 0.94 (iCub) at N = 2048, every
+checked segment of the 95 % criterion at 1.00 except the head at 0.98 (Talos, GR1T2), Chamfer the
+same or lower. ``"mid-height"`` (centre at the middle of each z extent) raised distal feet too but
+dropped the head below 95 % (Talos 0.944, GR1T2 0.939).
 
 Cache. One file per (source template, robot): ``cache_dir()/correspondence/<robot>_<template hash>.npz``
 (:func:`cache_path`). Its key (:func:`~.cache.cache_key`) covers the template vertices, faces and
@@ -64,7 +64,7 @@ from umr_pin.io.atomic import write_text
 from . import quality as q
 from .binding import bind_to_mesh, point_labels
 from .cache import cache_key
-from .canonical import CanonicalFrame, pelvis_center_from_segments, template_order
+from .canonical import CanonicalFrame, pelvis_center_from_segments, proportional_warp, template_order
 from .correspondence import Correspondence, link_names
 from .geodesic import geodesic_knn
 from .sampling import OVERSAMPLE, face_areas, sample_even
@@ -83,8 +83,8 @@ WELD_TOLERANCE = 1e-7
 #: Hip height over stature of an adult human (the pelvis of an unsegmented template only).
 HUMAN_PELVIS_HEIGHT = 0.53
 #: Vertical centres of the canonical frame (module docstring, "Centring") and the default.
-CENTRES = ("pelvis", "mid-height")
-CENTRE = "pelvis"
+CENTRES = ("pelvis", "mid-height", "proportional")
+CENTRE = "proportional"
 
 
 def default_settings() -> TrainSettings:
@@ -127,7 +127,8 @@ def build_from_arrays(template: np.ndarray, template_faces: np.ndarray, robot_ve
                       robot_center: np.ndarray, *, segment_labels: np.ndarray | None = None,
                       human_center: np.ndarray | None = None, settings: TrainSettings | None = None,
                       human_seed: int = HUMAN_SEED, oversample: int = OVERSAMPLE,
-                      sample_faces: np.ndarray | None = None, progress: bool = True) -> dict:
+                      sample_faces: np.ndarray | None = None, progress: bool = True,
+                      proportional: bool = False) -> dict:
     """The inner Stage I step on plain arrays (world frame, metres): sample, normalise, train, bind.
 
     Args:
@@ -145,6 +146,8 @@ def build_from_arrays(template: np.ndarray, template_faces: np.ndarray, robot_ve
         oversample: human candidates per point before farthest-point sampling.
         sample_faces: (F,) bool, the template faces to sample (default all; see :func:`main_faces`).
         progress: show a progress bar while training.
+        proportional: warp the canonical human cloud vertically onto the robot's proportions
+            (:func:`~.canonical.proportional_warp`) before training.
 
     Returns:
         dict: ``human_faces`` (N,) (indices into ``template_faces``), ``human_bary`` (N, 3),
@@ -184,12 +187,19 @@ def build_from_arrays(template: np.ndarray, template_faces: np.ndarray, robot_ve
     neighbours = geodesic_knn(tv, sub, human.points, human.face_ids, k=settings.geodesic_k)
     seconds["geodesic"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    robot_side, history = train_correspondence(hframe.to_canonical(human.points), rframe.to_canonical(samples),
+    human_c = hframe.to_canonical(human.points)
+    if proportional:
+        hz, rz = hframe.to_canonical(tv)[:, 2], rframe.to_canonical(rv)[:, 2]
+        spans = (hz.min(), hz.max()), (rz.min(), rz.max())
+        human_c = proportional_warp(human_c, *spans)
+    robot_side, history = train_correspondence(human_c, rframe.to_canonical(samples),
                                                neighbours, settings, progress=progress)
     seconds["training"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if settings.train_human:
-        hb = bind_to_mesh(hframe.from_canonical(history["human_side"]), tv, sub)
+        rec = history["human_side"]
+        hb = bind_to_mesh(hframe.from_canonical(proportional_warp(rec, spans[1], spans[0]) if proportional else rec),
+                          tv, sub)
         h_face, h_bary, h_pts = hb.face_ids, hb.barycentric, hb.points
     else:
         h_face, h_bary, h_pts = human.face_ids, human.barycentric, human.points
@@ -268,7 +278,8 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         cache_dir: folder of the cache (default ``cache_dir()/"correspondence"``).
         force: rebuild even when a matching file exists.
         progress: show a progress bar while training.
-        centre: vertical centre of the canonical frame, ``"mid-height"`` or ``"pelvis"`` (module docstring).
+        centre: canonical alignment: ``"proportional"`` (default), ``"pelvis"`` or ``"mid-height"``
+            (module docstring).
 
     Returns:
         the :class:`Correspondence`; its ``quality`` is also written next to the cache as JSON.
@@ -308,7 +319,8 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
         robot_c[2] = 0.5 * (surf.mesh_vertices[:, 2].min() + surf.mesh_vertices[:, 2].max())
     raw = build_from_arrays(tv, tf, surf.mesh_vertices, surf.mesh_faces, surf.mesh_joint_ids, surf.points, robot_c,
                             segment_labels=labels, human_center=human_c, settings=settings,
-                            sample_faces=main_faces(tv, tf), progress=progress)
+                            sample_faces=main_faces(tv, tf), progress=progress,
+                            proportional=centre == "proportional")
     t0 = time.perf_counter()
     faces, bary = raw["robot_faces"], raw["robot_bary"]
     normals = rs.corner_smoothed_normals(surf.mesh_vertices, surf.mesh_faces, faces, bary)

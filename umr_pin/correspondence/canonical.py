@@ -123,3 +123,25 @@ def template_order(points: np.ndarray) -> np.ndarray:
     """
     p = np.asarray(points, dtype=float)
     return np.lexsort((p[:, 1], p[:, 0], p[:, UP_AXIS])).astype(np.int64)
+
+
+def proportional_warp(points: np.ndarray, human: tuple[float, float], robot: tuple[float, float]) -> np.ndarray:
+    """Piecewise-linear vertical warp of canonical human points onto the robot's proportions.
+
+    In the canonical frame both bodies have height 1 and their pelvis at z = 0, but the pelvis sits
+    at another fraction of the height (Anny 0.51, G1 0.60, Talos 0.62): feet would meet shins.  With
+    the human's floor and top at ``human = (f_h, t_h)`` (canonical z, f_h < 0 < t_h) and the robot's at
+    ``robot = (f_r, t_r)``, ``z' = z f_r / f_h`` below the pelvis and ``z' = z t_r / t_h`` above, so
+    floor meets floor, pelvis meets pelvis and top meets top.  x and y are unchanged.
+
+    Args:
+        points: (..., 3) canonical human points.
+        human, robot: (floor, top) canonical z of each body.
+    """
+    (fh, th), (fr, tr) = human, robot
+    if not (fh < 0 < th and fr < 0 < tr):
+        raise InputError(f"proportional_warp: floors must lie below and tops above the pelvis, got {human}, {robot}")
+    out = np.array(points, dtype=float, copy=True)
+    z = out[..., 2]
+    out[..., 2] = np.where(z < 0, z * (fr / fh), z * (tr / th))
+    return out
