@@ -24,9 +24,12 @@ def g1(g1_urdf):
 
 
 def crouched_q(model, rng, z=0.6):
-    q = pin.randomConfiguration(model, -0.8 * np.ones(model.nq), 0.8 * np.ones(model.nq))
+    # numpy's rng, not pin.randomConfiguration (Pinocchio's global RNG makes the pose depend on test order)
+    lo = np.maximum(model.lowerPositionLimit[7:], -0.8)
+    hi = np.minimum(model.upperPositionLimit[7:], 0.8)
+    q = pin.neutral(model)
+    q[7:] = rng.uniform(lo, hi)
     q[:3] = [0.0, 0.0, z]
-    q[3:7] = [0.0, 0.0, 0.0, 1.0]
     return q
 
 
