@@ -60,20 +60,10 @@ def _robot_id(args, paths: list[Path]) -> str:
 
 
 def load_source(path: str | Path):
-    """A :class:`SurfaceMotion` from a BVH file (the Anny body driven by it), a mesh-sequence ``.npz``
-    or a folder of OBJ/PLY frames."""
-    from umr_pin.errors import InputError
+    """The ``--source`` motion of compare / evaluate / view (any format :mod:`umr_pin.sources.load` reads)."""
+    from umr_pin.sources.load import load_motion
 
-    path = Path(path)
-    if path.suffix.lower() == ".bvh":
-        from umr_pin.sources.bvh_drive import bvh_surface_motion
-
-        return bvh_surface_motion(path)
-    if path.is_dir() or path.suffix.lower() == ".npz":
-        from umr_pin.sources.mesh_sequence import mesh_sequence_surface_motion
-
-        return mesh_sequence_surface_motion(path)
-    raise InputError(f"{path}: --source must be a .bvh file, a mesh-sequence .npz or a folder of OBJ/PLY frames")
+    return load_motion(path)
 
 
 def run(args: argparse.Namespace) -> int:
