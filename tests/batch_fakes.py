@@ -1,7 +1,8 @@
 """Test doubles for the batch tests: per-clip functions with the ``retarget_clip`` signature.
 
-They read the source with the real readers (:func:`umr_pin.batch.pipeline.load_source`, so a corrupt
-file fails as it would in the real pipeline) and write a small :class:`RetargetResult` whose ``qpos``
+They read the source with the real readers (:func:`read_source`: the format of
+:func:`umr_pin.sources.load.detect_format`, then the file parser without driving a body, so a corrupt
+file fails as it would in the real pipeline, in milliseconds) and write a small :class:`RetargetResult` whose ``qpos``
 is a function of the source frames.  Test knobs travel in ``settings["fake"]`` (so they also enter the
 settings hash): ``log`` (a file each call appends ``<clip name> <pid> <id(correspondence)> <OPENBLAS_NUM_THREADS>`` to), ``sleep`` (seconds),
 ``work`` (CPU-bound iterations), ``crash_on`` (file name whose worker kills itself).
@@ -17,10 +18,26 @@ from typing import NamedTuple
 
 import numpy as np
 
-from umr_pin.batch.pipeline import load_source
 from umr_pin.io.result import RetargetResult
+from umr_pin.sources.load import detect_format
 
 JOINTS = ("j1", "j2")
+
+
+def read_source(path: Path) -> tuple[int, str]:
+    """``(n_frames, format)`` of a source file, parsed by the project's readers (InputError when bad)."""
+    fmt = detect_format(path)
+    if fmt == "bvh":
+        from umr_pin.sources.bvh import read_bvh
+
+        return read_bvh(path).n_frames, fmt
+    if fmt == "mesh":
+        from umr_pin.sources.mesh_sequence import mesh_sequence_surface_motion
+
+        return mesh_sequence_surface_motion(path).n_frames, fmt
+    from umr_pin.sources.smplx import load_smplx_motion
+
+    return load_smplx_motion(path).n_frames, fmt
 
 
 def _log(settings: dict, input_path: Path, correspondence) -> None:
@@ -50,7 +67,7 @@ def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence)
     knobs = settings.get("fake", {})
     if knobs.get("crash_on") == input_path.name:
         os.kill(os.getpid(), signal.SIGKILL)
-    _, n_frames, fmt = load_source(input_path)
+    n_frames, fmt = read_source(input_path)
     _log(settings, input_path, correspondence)
     ids = frames.indices(n_frames, str(input_path))
     if knobs.get("sleep"):
@@ -71,6 +88,12 @@ def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence)
 def no_output_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
     """Returns without writing anything (a broken per-clip function)."""
     return {"frames": 0}
+
+
+def raising_pipeline(input_path, robot, out_path, settings, frames, correspondence) -> dict:
+    """Writes a partial staging file, then fails with an unexpected (non-user) exception."""
+    Path(out_path).write_bytes(b"partial")
+    raise RuntimeError("a bug in the per-clip function")
 
 
 def write_bvh_clip(path: Path, n_frames: int = 5) -> Path:

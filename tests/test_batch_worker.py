@@ -48,10 +48,11 @@ def test_corrupt_source_fails_with_the_reader_message_and_leaves_nothing(tmp_pat
 
 def test_unexpected_exception_keeps_a_traceback(tmp_path):
     src = write_bvh_clip(tmp_path / "a.bvh")
-    out = run_clip(_job(tmp_path, src), BatchContext("tiny"))  # the built-in pipeline: no Stage II yet
+    out = run_clip(_job(tmp_path, src), BatchContext("tiny", pipeline="batch_fakes:raising_pipeline"))
     assert out.status == "failed"
-    assert out.error == "NotImplementedError: Stage II not available yet"
-    assert "retarget_clip" in out.traceback
+    assert out.error == "RuntimeError: a bug in the per-clip function"
+    assert "raising_pipeline" in out.traceback
+    assert list((tmp_path / "out").iterdir()) == []  # its partial staging file was removed
 
 
 def test_a_function_that_writes_nothing_fails(tmp_path):

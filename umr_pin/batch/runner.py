@@ -113,11 +113,15 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
                patterns: Sequence[str] = DEFAULT_PATTERNS, recursive: bool = False, limit: int | None = None,
                frames: FrameSelection | None = None, settings: dict[str, Any] | None = None,
                correspondence: str | os.PathLike | None = None, pipeline: str = DEFAULT_PIPELINE,
-               robot_hash: str | None = None) -> BatchPlan:
+               robot_hash: str | None = None, progress: bool = True) -> BatchPlan:
     """Discover the clips and build their jobs (input and settings hashes, output paths).
 
     ``robot_hash`` defaults to the loaded robot's description hash (an unknown robot raises
     :class:`~umr_pin.errors.RobotNotFoundError` here, before any clip runs).
+
+    With the built-in per-clip function: the settings are checked (:func:`umr_pin.batch.pipeline.split_settings`)
+    and, without ``correspondence``, the shared one is built or taken from the Stage I cache here, once
+    (:func:`shared_correspondence`; ``progress`` shows its training bar).
 
     Raises:
         InputError: missing folder or correspondence file; ConfigError: two clips map to one output,
@@ -129,6 +133,10 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
     settings = dict(settings or {})
     canonical_json(settings)  # fail now, not per clip
     resolve_pipeline(pipeline)
+    if pipeline == DEFAULT_PIPELINE:
+        from umr_pin.batch.pipeline import split_settings
+
+        split_settings(settings)  # unknown keys are a ConfigError before any clip runs
     if correspondence is not None:
         correspondence = Path(correspondence).resolve()
         if not correspondence.is_file():
@@ -140,6 +148,8 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
     clips = [p for p in discover_clips(folder, patterns, recursive) if not p.is_relative_to(root)]
     if Path(str(robot)).suffix.lower() in (".urdf", ".xml", ".toml") and Path(str(robot)).is_file():
         robot = str(Path(str(robot)).resolve())  # workers may run elsewhere (another folder, another node)
+    if correspondence is None and pipeline == DEFAULT_PIPELINE:
+        correspondence = shared_correspondence(clips[:limit], robot, settings, progress=progress)
     context = BatchContext(robot=str(robot), robot_hash=robot_description_hash(robot) if robot_hash is None else robot_hash,
                            correspondence_path=None if correspondence is None else str(correspondence),
                            correspondence_key=correspondence_key(correspondence), pipeline=pipeline)
@@ -157,6 +167,39 @@ def plan_batch(motion_folder: str | os.PathLike, robot: str, *, output_root: str
                             settings=settings, settings_hash=s_hash, input_hash=file_sha256(path)))
     return BatchPlan(motion_folder=folder, output_root=root, patterns=tuple(patterns), recursive=recursive,
                      frames=frames, settings=settings, context=context, jobs=tuple(jobs), settings_hash=s_hash)
+
+
+def shared_correspondence(clips: Sequence[Path], robot: str, settings: dict[str, Any],
+                          progress: bool = True) -> Path | None:
+    """Path of the one Stage I correspondence the Anny-driven clips share (built now or from the cache).
+
+    Anny-driven sources (BVH, demo) all learn on the default Anny template
+    (:func:`umr_pin.pipeline.stage1_template`), so one correspondence per robot serves every such clip;
+    it is built (or reused from the cache) here, before any clip is dispatched, and its cache file is what
+    the workers load.  ``None`` when no clip is Anny-driven: SMPL-X and mesh-sequence clips have their
+    own templates and each worker takes its clip's correspondence from the Stage I cache.
+    """
+    from umr_pin.batch.pipeline import split_settings
+    from umr_pin.correspondence.build import build_correspondence, cache_path
+    from umr_pin.pipeline import ANNY_FORMATS
+    from umr_pin.robot import RobotModel
+    from umr_pin.sources.anny_body import AnnyBody
+    from umr_pin.sources.load import detect_format
+
+    _, options, _ = split_settings(settings)
+    formats = set()
+    for clip in clips:
+        try:
+            formats.add(detect_format(clip) if options.format == "auto" else options.format)
+        except InputError:
+            pass  # an unreadable clip fails on its own, in its worker
+    if not formats & set(ANNY_FORMATS):
+        return None
+    model = RobotModel.load(robot)
+    corr = build_correspondence(model, AnnyBody.load(), progress=progress)
+    path = cache_path(model.id, corr.template_hash)
+    log.info("Anny-driven clips share the Stage I correspondence %s", path)
+    return path
 
 
 @contextlib.contextmanager

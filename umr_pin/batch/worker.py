@@ -20,7 +20,7 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +46,7 @@ _PR_SET_PDEATHSIG = 1
 
 # Per-process state of a worker: the correspondence loaded once by init_worker, keyed by its path.  A module
 # variable is the standard way to hand initializer results to the tasks of a ProcessPoolExecutor.
-_loaded: dict[str, Mapping[str, np.ndarray] | None] = {}
+_loaded: dict[str, Any] = {}
 
 
 def staging_path(output_path: str | os.PathLike) -> Path:
@@ -69,15 +69,25 @@ def resolve_pipeline(spec: str) -> Callable[..., dict]:
     return fn
 
 
-def load_correspondence(path: str | os.PathLike | None) -> dict[str, np.ndarray] | None:
-    """Every array of a correspondence ``.npz`` (no pickles), or ``None`` when no file is given."""
+def load_correspondence(path: str | os.PathLike | None):
+    """The shared correspondence of ``path``; ``None`` when no file is given.
+
+    A Stage I file written by :meth:`~umr_pin.correspondence.correspondence.Correspondence.save` is
+    returned as that :class:`Correspondence` (what :func:`umr_pin.batch.pipeline.retarget_clip` takes);
+    any other ``.npz`` as its arrays (name -> array, no pickles) for a custom ``--pipeline``.
+    """
     if path is None:
         return None
+    from umr_pin.correspondence.correspondence import QUALITY_FIELD, Correspondence
+
     try:
         with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+            arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError) as exc:
         raise InputError(f"--correspondence {path}: not a readable .npz file ({exc})") from None
+    if QUALITY_FIELD in arrays:
+        return Correspondence.load(path)
+    return arrays
 
 
 def _die_with_parent(parent_pid: int | None) -> None:
@@ -99,7 +109,7 @@ def init_worker(context: BatchContext, parent_pid: int | None = None) -> None:
     _shared_correspondence(context)
 
 
-def _shared_correspondence(context: BatchContext) -> Mapping[str, np.ndarray] | None:
+def _shared_correspondence(context: BatchContext) -> Any:
     key = str(context.correspondence_path)
     if key not in _loaded:
         _loaded[key] = load_correspondence(context.correspondence_path)

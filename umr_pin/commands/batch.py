@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from umr_pin.commands.retarget import add_source_arguments
 from umr_pin.errors import ConfigError
 
 NAME = "batch"
@@ -63,9 +64,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", type=_frame_index, default=0, metavar="F", help="first source frame (default 0)")
     p.add_argument("--end", type=_frame_index, metavar="F", help="stop before this source frame (default: the last)")
     p.add_argument("--stride", type=_positive, default=1, metavar="K", help="take every K-th frame (default 1)")
-    p.add_argument("--config", metavar="FILE.toml", help="solver settings, the same file 'umr-pin retarget' takes")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="resample every result to F frames per second (default: source fps / stride)")
+    p.add_argument("--mode", default=None, choices=("sequential", "bidirectional"),
+                   help="warm-start mode (default: the config's, else sequential)")
+    p.add_argument("--config", metavar="FILE.toml",
+                   help="solver settings, the same file 'umr-pin retarget' takes (unknown keys are errors)")
     p.add_argument("--correspondence", metavar="FILE.npz",
-                   help="the Stage I correspondence shared by every clip (loaded once per worker)")
+                   help="the Stage I correspondence shared by every clip (loaded once per worker); default: "
+                        "built once for the robot (or taken from the cache) before the clips run")
+    add_source_arguments(p)
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="'local': worker processes on this machine (default); 'ray': one Ray task per clip")
     p.add_argument("--workers", type=_positive, default=None, metavar="N",
@@ -82,6 +90,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar; print only the final line")
 
 
+def _settings(args: argparse.Namespace, check: bool) -> dict:
+    """The batch settings dict: ``--config`` (checked when ``check``) plus ``--mode``, source options, ``--fps``."""
+    from pathlib import Path
+
+    from umr_pin.batch import load_settings
+    from umr_pin.batch.pipeline import batch_settings
+
+    smplx = str(Path(args.smplx_model).expanduser().resolve()) if args.smplx_model else None  # workers run elsewhere
+    source = {"format": args.format, "smplx_model": smplx, "unit": args.unit, "up": args.up}
+    return batch_settings(load_settings(args.config), config_name=f"--config {args.config}", mode=args.mode,
+                          source=source, fps=args.fps, check=check)
+
+
 def _executor(args: argparse.Namespace):
     from umr_pin.batch import LocalExecutor, RayExecutor
 
@@ -96,7 +117,6 @@ def run(args: argparse.Namespace) -> int:
     from umr_pin.batch import (
         DEFAULT_PATTERNS,
         FrameSelection,
-        load_settings,
         plan_batch,
         run_batch,
     )
@@ -108,11 +128,14 @@ def run(args: argparse.Namespace) -> int:
     )
 
     frames = FrameSelection(start=args.start, end=args.end, stride=args.stride)
+    pipeline = args.pipeline or DEFAULT_PIPELINE
+    # the built-in per-clip function's settings are checked now; a custom one's settings are its own
+    settings = _settings(args, check=pipeline == DEFAULT_PIPELINE)
     executor = _executor(args)
     plan = plan_batch(args.motion_folder, args.robot, output_root=args.output_root,
                       patterns=tuple(args.patterns or DEFAULT_PATTERNS), recursive=args.recursive, limit=args.limit,
-                      frames=frames, settings=load_settings(args.config), correspondence=args.correspondence,
-                      pipeline=args.pipeline or DEFAULT_PIPELINE)
+                      frames=frames, settings=settings, correspondence=args.correspondence,
+                      pipeline=pipeline, progress=not args.quiet)
     if not plan.jobs:
         print(f"no clips match {', '.join(plan.patterns)} in {plan.motion_folder}"
               f"{' (add --recursive for sub-folders)' if not args.recursive else ''}", file=sys.stderr)
