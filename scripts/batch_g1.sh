@@ -16,11 +16,19 @@ EXECUTOR=${EXECUTOR:-local}                # local | ray
 RAY_ADDRESS=${RAY_ADDRESS:-}               # with EXECUTOR=ray: 'auto' or HOST:PORT; empty = local Ray
 CONFIG=${CONFIG:-}                         # solver settings TOML (same file as 'umr-pin retarget --config')
 STRIDE=${STRIDE:-1}                        # 120 fps mocap -> 30 fps: STRIDE=4
+MODE=${MODE:-}                             # sequential | bidirectional (default: the config's, else sequential)
+FPS=${FPS:-}                               # resample every result to this frame rate (default: source fps / stride)
+CORR=${CORR:-}                             # a Stage I correspondence file (default: built once per robot, cached)
+SMPLX_MODEL=${SMPLX_MODEL:-}               # SMPL-X model file/folder, needed for AMASS SMPL-X .npz clips
 
 args=(batch --robot "$ROBOT" --motion-folder "$MOTIONS" --output-root "$OUT"
       --recursive --pattern '*.bvh' --pattern '*.npz'
       --stride "$STRIDE" --executor "$EXECUTOR" --workers "$WORKERS")
 [[ -n "$CONFIG" ]] && args+=(--config "$CONFIG")
+[[ -n "$MODE" ]] && args+=(--mode "$MODE")
+[[ -n "$FPS" ]] && args+=(--fps "$FPS")
+[[ -n "$CORR" ]] && args+=(--correspondence "$CORR")
+[[ -n "$SMPLX_MODEL" ]] && args+=(--smplx-model "$SMPLX_MODEL")
 [[ -n "$RAY_ADDRESS" ]] && args+=(--ray-address "$RAY_ADDRESS")
 
 set +e
