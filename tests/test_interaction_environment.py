@@ -1,5 +1,6 @@
 """Environment blocks: contact-map known answers, FD Jacobians of the contact residual and of the
-penetration rows, and a solve that keeps the robot out of a box it is pulled into."""
+penetration rows, the spread choice of plane-row vertices, and a solve that keeps the robot out of
+a box it is pulled into."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from umr_pin.retarget.environment import (
     EnvironmentContact,
     EnvironmentSettings,
     environment_map,
+    shape_vertices,
+    spread_deepest,
 )
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.scene import Scene, SceneGeometry, SceneObject, box_mesh, identity_poses, with_convex_parts
@@ -141,3 +144,24 @@ def test_solve_keeps_the_foot_out_of_the_box(g1, collision_set):
     free = solver.solve(lim_q, [track], [], points=pts, first=True)
     d_free = EnvironmentCollision(cs, geo.at(0)).distances(model, data, free.q, threshold=0.2)
     assert d_free.phi.min() < -0.02  # without the rows the foot goes in
+
+
+def test_spread_deepest_spans_both_ends_of_a_tilted_foot():
+    """A 0.24 m cylinder foot lying along x, heel 20 mm higher than the toe, against the plane z = 0
+    (n = -z from the foot to the part): the four deepest rim vertices all sit on the toe rim, the
+    spread choice starts at the deepest and also takes the heel rim's lowest vertex."""
+    import coal
+
+    local = shape_vertices(coal.Cylinder(0.03, 0.24))  # axis z, rims at z = +-0.12
+    R = pin.utils.rotate("y", np.pi / 2 + np.arcsin(0.02 / 0.24))  # axis -> x, tilted
+    x = local @ R.T + [0.0, 0.0, 0.03]
+    n = np.array([0.0, 0.0, -1.0])
+    depth = x @ n  # the plane's h = 0
+    toe = np.sign(x[:, 0]) == np.sign(x[np.argmax(depth), 0])
+    plain = np.argsort(-depth, kind="stable")[:4]
+    assert toe[plain].all()  # the failure the spread choice fixes
+    pick = spread_deepest(x, n, depth, 4)
+    assert pick[0] == np.argmax(depth) and len(set(pick.tolist())) == 4
+    heel_lowest = np.flatnonzero(~toe)[np.argmax(depth[~toe])]
+    assert heel_lowest in pick
+    assert len(spread_deepest(x, n, depth, 0)) == 0 and len(spread_deepest(x[:2], n, depth[:2], 4)) == 2

@@ -3,9 +3,11 @@
 Stage I uses a small correspondence (1024 points, 40 training steps; built once per robot into a
 temporary cache) and the clips run at 15 fps (every second frame) without the trajectory filter, so
 that the file stays fast.  Checked: no robot collision object goes more than 5 mm into the box (and
-without the scene terms G1 does), the left foot stands on the box top while the source's does, the
-hands stay within 3 cm of the carried box's sides.  The right foot is a known failure (xfail, see
-its reason): the robot's first step lands short of the box and the rows keep it in front of it.
+without the scene terms G1 does), each foot stands on the box top while the source's does (since
+Stage I's proportional alignment maps the human feet onto the robot feet), the hands stay within
+3 cm of the carried box's sides.  GR1T2's long cylinder feet are the hard case for the penetration
+rows: with the four deepest vertices all on one rim the heel went 16 mm into the box; the rows now
+take spread vertices (:func:`umr_pin.retarget.environment.spread_deepest`).
 """
 
 from __future__ import annotations
@@ -122,9 +124,6 @@ def test_step_box_left_foot_stands_on_the_box(robot_id, step_runs, demos):
     assert lowest.min() >= top - 5e-3 and lowest.max() <= top + 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="the robot's first (right) step lands short of the box and the rows keep "
-                   "it in front of the box; Stage I binds part of the human foot to the shin (G1: ~40% of "
-                   "the foot points on the knee link), so the robot foot lags the source foot")
 @pytest.mark.parametrize("robot_id", ROBOTS)
 def test_step_box_right_foot_stands_on_the_box(robot_id, step_runs, demos):
     rt, res, ids = step_runs(robot_id)

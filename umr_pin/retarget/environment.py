@@ -228,6 +228,32 @@ def shape_vertices(shape) -> np.ndarray:
     return np.zeros((0, 3))
 
 
+def spread_deepest(x: np.ndarray, n: np.ndarray, depth: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` robot vertices for the plane rows: the deepest first, then greedily the vertex
+    maximising  min_j |P (x - x_j)| + (depth - depth_max)  over the picked x_j (P: projection on the
+    plane orthogonal to ``n``; metres).
+
+    The k deepest alone cluster at one end of a long foot (the toe rim of a tilted cylinder holds all
+    four), so the rows leave the rotation about that end free and a large step pushes the other end
+    into the part; the spread picks span the near-contact patch (toe, heel, a side) at the cost of a
+    little depth.  ``x`` (V, 3) world vertices, ``n`` (3,) unit normal, ``depth`` (V,) = n^T x - h.
+    """
+    k = min(int(k), len(x))
+    if k <= 0:
+        return np.zeros(0, np.int64)
+    flat = x - np.outer(x @ n, n)
+    rel = depth - depth.max()
+    pick = [int(np.argmax(depth))]
+    gap = np.linalg.norm(flat - flat[pick[0]], axis=1)
+    for _ in range(k - 1):
+        score = gap + rel
+        score[pick] = -np.inf
+        j = int(np.argmax(score))
+        pick.append(j)
+        gap = np.minimum(gap, np.linalg.norm(flat - flat[j], axis=1))
+    return np.array(pick, dtype=np.int64)
+
+
 @dataclass(frozen=True)
 class EnvironmentCollision:
     """Robot convex objects keep out of the scene's convex parts: phi + dphi >= margin.
@@ -320,7 +346,7 @@ class EnvironmentCollision:
                 y = P.vertices[b] @ np.asarray(T.getRotation()).T + np.asarray(T.getTranslation())
                 h = float((y @ n).min())
                 depth = x @ n - h  # > 0: on the part's side of its supporting plane
-                pick = np.argsort(-depth, kind="stable")[: self.plane_vertices]
+                pick = spread_deepest(x, n, depth, self.plane_vertices)
                 joints.append(np.full(len(pick), D.joint1[k]))
                 points.append(x[pick])
                 normals.append(np.tile(n, (len(pick), 1)))
@@ -384,4 +410,4 @@ class SceneTerms:
 
 __all__ = ["ENV_COST", "ENV_MAX_ROWS", "ENV_THRESHOLD", "MAX_POINTS", "SNAP", "TAU_C", "EnvironmentCollision",
            "EnvironmentContact", "EnvironmentMap", "EnvironmentSettings", "SceneTerms", "environment_map",
-           "shape_vertices"]
+           "shape_vertices", "spread_deepest"]
