@@ -26,6 +26,7 @@ import numpy as np
 
 from umr_pin.errors import ConfigError
 from umr_pin.io.result import FORMAT_VERSION as RESULT_FORMAT_VERSION
+from umr_pin.pipeline import FrameSelection
 
 #: Version of the batch bookkeeping (hash recipe, summary layout); part of every settings hash.
 BATCH_FORMAT_VERSION = 1
@@ -35,39 +36,6 @@ DEFAULT_PIPELINE = "umr_pin.batch.pipeline:retarget_clip"
 STATUS_OK, STATUS_FAILED, STATUS_SKIPPED, STATUS_PENDING = "ok", "failed", "skipped", "pending"
 
 _CHUNK = 1 << 20
-
-
-@dataclass(frozen=True)
-class FrameSelection:
-    """Source frames ``start, start + stride, ...`` below ``end`` (``None``: to the last frame).
-
-    The same selection as ``umr-pin retarget --start/--end/--stride``; indices are source frame numbers.
-    """
-
-    start: int = 0
-    end: int | None = None
-    stride: int = 1
-
-    def __post_init__(self) -> None:
-        if int(self.start) < 0:
-            raise ConfigError(f"--start is {self.start}; expected a frame index >= 0")
-        if int(self.stride) < 1:
-            raise ConfigError(f"--stride is {self.stride}; expected an integer >= 1")
-        if self.end is not None and int(self.end) <= int(self.start):
-            raise ConfigError(f"--end is {self.end}; expected a frame index greater than --start ({self.start})")
-
-    def indices(self, n_frames: int, source: str = "the clip") -> np.ndarray:
-        """(T,) int64 selected frame ids of a clip of ``n_frames`` frames; ConfigError when none is left."""
-        stop = n_frames if self.end is None else min(int(self.end), n_frames)
-        ids = np.arange(int(self.start), stop, int(self.stride), dtype=np.int64)
-        if ids.size == 0:
-            raise ConfigError(f"{source}: the frame selection start={self.start} end={self.end} "
-                              f"stride={self.stride} leaves no frame of its {n_frames}")
-        return ids
-
-    def as_dict(self) -> dict[str, int | None]:
-        return {"start": int(self.start), "end": None if self.end is None else int(self.end),
-                "stride": int(self.stride)}
 
 
 @dataclass(frozen=True)

@@ -140,14 +140,13 @@ def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, sett
         ConfigError: bad settings, the frame selection leaves no frame.
     """
     from umr_pin.correspondence.correspondence import Correspondence
-    from umr_pin.pipeline import FrameSelection as PipelineFrames
     from umr_pin.pipeline import adapt_to_motion, correspondence_for, retarget_motion
     from umr_pin.robot.model import RobotModel
     from umr_pin.sources.load import load_motion
 
     solve, options, fps = split_settings(settings)
     motion = load_motion(input_path, options)
-    selection = PipelineFrames(start=frames.start, end=frames.end, stride=frames.stride)
+    selection = frames
     selection.indices(motion.n_frames, str(input_path))  # an empty selection fails before any solver work
     if correspondence is not None and not isinstance(correspondence, Correspondence):
         raise InputError("--correspondence: the file is not a Stage I correspondence written by "
