@@ -309,10 +309,12 @@ def _split_targets():
             (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection")]
 
 
-def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True) -> dict[str, float]:
+def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True,
+                 corr=None) -> dict[str, float]:
     """Stage II on G1 with the built-in demo (segmented, 456 selected points), floor and
     self-collision on, one thread.  Returns frames/s of the whole run (targets, contacts, passes,
-    filter, projection) and the split in ms per frame."""
+    filter, projection) and the split in ms per frame.  ``corr``: a trained correspondence (default:
+    the :func:`nearest_correspondence` stand-in)."""
     import dataclasses
     import time
 
@@ -325,7 +327,7 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     motion = demo_motion()
     if n_frames is not None:
         motion = motion.with_frames(np.arange(min(n_frames, motion.n_frames)))
-    corr = nearest_correspondence(robot, motion)
+    corr = nearest_correspondence(robot, motion) if corr is None else corr
     settings = dataclasses.replace(RetargetSettings(), mode=mode)
     rt = Retargeter(robot, corr, settings)
     sp = _Split()
@@ -361,9 +363,9 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     return out
 
 
-def bench_targets(chunk: int = 128) -> dict[str, float]:
+def bench_targets(chunk: int = 128, corr=None) -> dict[str, float]:
     """Target computation alone (transport, T-pose-offset normals, pelvis, heading) on the demo,
-    posed vertices precomputed: frames/s."""
+    posed vertices precomputed: frames/s (``corr`` as in :func:`bench_stage2`)."""
     import time
 
     from umr_pin.retarget.selection import select_points
@@ -373,7 +375,7 @@ def bench_targets(chunk: int = 128) -> dict[str, float]:
 
     robot = RobotModel.load("g1")
     motion = demo_motion()
-    corr = nearest_correspondence(robot, motion)
+    corr = nearest_correspondence(robot, motion) if corr is None else corr
     sel = select_points(corr)
     V = motion.vertices(np.arange(motion.n_frames))
     tm = TargetMap.from_correspondence(corr, motion.faces, motion.template, sel.index)
@@ -387,7 +389,7 @@ def bench_targets(chunk: int = 128) -> dict[str, float]:
     return {"targets_fps": len(V) / best, "targets_points": float(len(sel))}
 
 
-def bench_memory(n_frames: int = 3000) -> dict[str, float]:
+def bench_memory(n_frames: int = 3000, corr=None) -> dict[str, float]:
     """Peak resident memory of a long sequential run: the demo's 241 frames cycled to ``n_frames``
     (posed vertices are produced per chunk, so the peak must not grow with the clip).  Returns the
     peak RSS (MB) after loading and after the run, and the growth per 1000 frames."""
@@ -400,7 +402,7 @@ def bench_memory(n_frames: int = 3000) -> dict[str, float]:
     robot = RobotModel.load("g1")
     base = demo_motion()
     motion = base.with_frames(np.arange(n_frames) % base.n_frames)
-    corr = nearest_correspondence(robot, base)
+    corr = nearest_correspondence(robot, base) if corr is None else corr
     rt = Retargeter(robot, corr)
     rt.run(motion, frames=np.arange(200), progress=False)  # warm: every workspace allocated once
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
