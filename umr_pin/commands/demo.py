@@ -10,6 +10,10 @@ Examples::
 
     umr-pin demo
     umr-pin demo --robot talos --mode bidirectional
+    umr-pin demo --interaction step_box --robot gr1t2
+
+``--interaction`` runs a built-in clip with its box (``step_box``, ``sit_box``, ``carry_box``;
+:func:`umr_pin.sources.interaction_demo.interaction_demo`) instead of the plain demo motion.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="g1", metavar="ID|PATH", help="registry id or URDF/MJCF file (default g1)")
     p.add_argument("--out-dir", default="out/demo", metavar="DIR", help="output folder (default out/demo)")
     p.add_argument("--no-gif", action="store_true", help="skip the GIF (the slowest picture)")
+    p.add_argument("--interaction", default=None, choices=("step_box", "sit_box", "carry_box"),
+                   help="a built-in interaction clip with its box scene instead of the plain demo")
     add_solve_arguments(p)
 
 
@@ -46,13 +52,21 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.quiet
     t0 = time.perf_counter()
     robot = RobotModel.load(args.robot)
-    motion = demo_motion()
+    scene, name = None, "demo"
+    if args.interaction:
+        from umr_pin.sources.interaction_demo import interaction_demo
+
+        demo = interaction_demo(args.interaction)
+        motion, scene, name = demo.motion, demo.scene, args.interaction
+    else:
+        motion = demo_motion()
     corr = correspondence_for(robot, motion, force=args.force_correspondence, progress=progress,
                               path=args.correspondence)
     t1 = time.perf_counter()
-    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, fps=args.fps)
+    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, scene=scene,
+                             fps=args.fps)
     t2 = time.perf_counter()
-    stem = out_dir / f"demo_{robot.id}"
+    stem = out_dir / f"{name}_{robot.id}"
     result.save(stem.with_suffix(".npz"))
     qs, ids = result.qpos, result.frame_ids
     contact_sheet(robot, qs, stem.with_suffix(".png"), source=motion, source_ids=ids, fps=result.fps)
@@ -62,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     report = RobotEvaluator(robot).evaluate(Trajectory.from_result(result), source=motion)
     report.write(Path(f"{stem}_metrics.json"))
     m = report.metrics
-    print(f"demo on {robot.id}: {len(qs)} frames; Stage I {t1 - t0:.1f} s, Stage II {t2 - t1:.1f} s "
+    print(f"{name} on {robot.id}: {len(qs)} frames; Stage I {t1 - t0:.1f} s, Stage II {t2 - t1:.1f} s "
           f"({len(qs) / max(t2 - t1, 1e-9):.0f} frames/s)", file=sys.stderr)
     print(f"  floor penetration max {100 * m['floor']['max_depth']:.2f} cm; self-penetration max "
           f"{100 * m['self_penetration']['max_depth']:.2f} cm; joint-limit violations "

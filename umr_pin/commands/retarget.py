@@ -10,6 +10,11 @@ Examples::
     umr-pin retarget demo --robot g1
     umr-pin retarget walk.bvh --robot talos --mode bidirectional --stride 4 --out walk_talos.npz
     umr-pin retarget clip.npz --robot path/to/robot.urdf --smplx-model ~/models/SMPLX_NEUTRAL.npz
+    umr-pin retarget climb.bvh --robot g1 --scene stairs.obj --object box.obj --object-poses box.csv
+
+Scenes (``--scene``, ``--object`` with ``--object-poses``) are in the source's world frame and size
+(:func:`umr_pin.scene.io.load_scene`); Stage II scales them with the motion and keeps the robot out
+of them while it keeps the source's contacts with them.
 """
 
 from __future__ import annotations
@@ -63,6 +68,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="result file (default: out/<input stem>_<robot>.npz)")
     add_source_arguments(p)
     add_solve_arguments(p)
+    add_scene_arguments(p)
+
+
+def add_scene_arguments(p: argparse.ArgumentParser) -> None:
+    """Environment options: static meshes and moving objects with per-frame poses."""
+    p.add_argument("--scene", action="append", default=[], metavar="MESH",
+                   help="static scene mesh (OBJ/STL/PLY, world frame; repeatable)")
+    p.add_argument("--object", action="append", default=[], metavar="MESH",
+                   help="moving object mesh in its own frame (repeatable; pair each with --object-poses)")
+    p.add_argument("--object-poses", action="append", default=[], metavar="FILE",
+                   help="CSV/npz of px,py,pz,qx,qy,qz,qw per motion frame for the matching --object")
+    p.add_argument("--scene-up", default="z", choices=("y", "z"), help="up axis of the scene meshes (default z)")
+
+
+def scene_from_args(args: argparse.Namespace, n_frames: int):
+    """The :class:`~umr_pin.scene.Scene` of ``--scene``/``--object``/``--object-poses`` (None when none given)."""
+    from umr_pin.errors import ConfigError
+    from umr_pin.scene.io import load_scene
+
+    if len(args.object) != len(args.object_poses):
+        raise ConfigError(f"--object given {len(args.object)} times but --object-poses {len(args.object_poses)} "
+                          f"times; expected one pose file per object mesh")
+    if not args.scene and not args.object:
+        return None
+    return load_scene(tuple(args.scene), tuple(zip(args.object, args.object_poses)), up=args.scene_up,
+                      n_frames=n_frames)
 
 
 def solver_settings(args: argparse.Namespace):
@@ -102,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
     settings = solver_settings(args)        # bad options fail before any work
     frames = frame_selection(args)
     motion = load_motion(args.input, source_options(args))
+    scene = scene_from_args(args, motion.n_frames)
     robot = RobotModel.load(args.robot)
     out = Path(args.out) if args.out else default_out(args.input, robot)
     progress = not args.quiet
@@ -109,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"robot {robot.id}: {robot.n_joints} joints: {', '.join(robot.joint_names)}", file=sys.stderr)
     corr = correspondence_for(robot, motion, force=args.force_correspondence, progress=progress,
                               path=args.correspondence)
-    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, fps=args.fps)
+    result = retarget_motion(robot, corr, motion, settings, frames, progress=progress, scene=scene,
+                             fps=args.fps)
     result.save(out)
     if not args.quiet:
         flagged = int((result.frame_flags != 0).sum())
