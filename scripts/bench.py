@@ -119,7 +119,7 @@ def section_stage2(quick: bool, corr) -> dict:
     """Stage II FPS on G1 (sequential and bidirectional, split) and the target computation alone."""
     from bench_retarget import bench_stage2, bench_targets
 
-    n = 60 if quick else None
+    n = 40 if quick else None
     out = {"correspondence": getattr(corr, "key", "?"), "n_frames_limit": n}
     out.update(bench_targets(corr=corr))
     out.update(bench_stage2(n, "sequential", corr=corr))
@@ -245,6 +245,25 @@ def section_quality(quick: bool) -> dict:
             "frames_per_clip_limit": 60 if quick else None, "rows": rows}
 
 
+def section_reference() -> dict:
+    """The same evaluator on the shared GMR retarget of cmu_131_01 onto G1 (30 fps), for comparison."""
+    from umr_pin.evaluate.report import RobotEvaluator
+    from umr_pin.io.readers import read_trajectory
+    from umr_pin.robot.model import RobotModel
+    from umr_pin.sources.load import SourceOptions, load_motion
+
+    gmr = SHARED_DATA / "gmr" / "cmu_131_01_g1_h1.75.npz"
+    bvh = SHARED_DATA / "bvh" / "cmu_131_01.bvh"
+    if not gmr.is_file():
+        return {"rows": []}
+    robot = RobotModel.load("g1")
+    source = load_motion(bvh, SourceOptions()) if bvh.is_file() else None
+    rep = RobotEvaluator(robot).evaluate(read_trajectory(gmr), source=source)
+    row = {"robot": "g1", "clip": f"GMR {gmr.name}", **_clip_row(rep.metrics)}
+    row["met"] = {k: _met(row.get(k), op, t) for k, _, _, op, t in QUALITY_TARGETS}
+    return {"rows": [row]}
+
+
 # ----------------------------------------------------------------------------- report
 def _fmt(v, nd: int = 2) -> str:
     if v is None:
@@ -323,8 +342,9 @@ def markdown(res: dict) -> str:
         lines.append(f"\n{s2.get('sequential_frames', 0):.0f} frames, {s2.get('sequential_selected_points', 0):.0f} "
                      f"selected points, {s2.get('sequential_iterations_per_frame', 0):.2f} iterations per frame, "
                      f"correspondence `{s2.get('correspondence')}`.")
-    q = res.get("quality", {})
+    q = dict(res.get("quality", {}))
     if q.get("rows"):
+        q["rows"] = q["rows"] + res.get("reference", {}).get("rows", [])
         lines += ["", "## Quality (evaluator metrics per robot and clip)", "",
                   "Targets: " + ", ".join(f"{lab} {op} {t:g} {u}".strip() for _, lab, u, op, t in QUALITY_TARGETS) + ".", "",
                   ("| robot | clip | frames | floor mm | self mm | limit viol. | sliding cm/s | contacts % "
@@ -340,11 +360,14 @@ def markdown(res: dict) -> str:
             lines.append(f"| {r['robot']} | {r['clip']} | {r['frames']} | {_fmt(r['floor_mm'])} | {_fmt(r['self_mm'])} | "
                          f"{_fmt(r['limit_violations'])} | {_fmt(r['sliding_cm_s'])} | {_fmt(r['contacts_pct'], 1)} | "
                          f"{_fmt(r['jerk_p95'], 0)} | {_fmt(r['fidelity_mean_H'], 4)} | {verdict} |")
-        ok = [r for r in q["rows"] if "error" not in r]
+        ok = [r for r in q["rows"] if "error" not in r and not r["clip"].startswith("GMR")]
         lines.append("")
         for key, lab, unit, op, t in QUALITY_TARGETS:
             n_met = sum(1 for r in ok if r["met"][key])
             lines.append(f"- {lab} {op} {t:g} {unit}: met on {n_met} / {len(ok)} clip-robot pairs")
+        if res.get("reference", {}).get("rows"):
+            lines.append("\nThe GMR row is the shared GMR retarget (MuJoCo IK, not umr-pin) scored by the same evaluator,"
+                         " for comparison; it is not counted above.")
         if q.get("frames_per_clip_limit"):
             lines.append(f"\n(quick mode: first {q['frames_per_clip_limit']} frames of each clip at ~30 fps, G1 only)")
     return "\n".join(lines) + "\n"
@@ -400,6 +423,8 @@ def main() -> int:
     run("quality", lambda: section_quality(args.quick))
     if started is not None:
         run("memory", lambda: section_memory(started))
+    if "quality" not in skip:
+        run("reference", section_reference)
     res["seconds"] = time.perf_counter() - t_all
 
     from umr_pin.evaluate.report import json_safe
