@@ -12,6 +12,8 @@ contact map 0.29 ms (0.12 ms with the static scene's tree reused), contact resid
 0.02 ms, penetration rows (G1 feet on a box: 60 rows = witness + 4 plane rows per pair) 2.7 ms,
 CoACD on an L-shaped mesh 0.75 s (2 parts), step_box on G1 18.5 ms per frame with the scene and
 18.5 ms without (the difference is within the noise of the loaded machine).
+Again after the spread choice of plane-row vertices (--repeat 10): penetration rows 2.5 ms (same 60
+rows), step_box on G1 15.6 ms per frame with the scene and 10.3 ms without (one run each, loaded machine).
 """
 
 from __future__ import annotations
