@@ -31,7 +31,9 @@ for the (at most 128) closest pairs with phi < threshold (0.05 m).  One witness 
 enough for a long flat foot against a box face: the witness jumps between vertices (heel, toe) and
 between faces (top, front) from one iteration to the next, and the foot oscillates inside the box.
 So every pair also gets a *plane* row for each of its ``plane_vertices`` robot vertices v (hull
-vertices, or rim/corner points of a primitive) deepest along n: with the part's supporting plane
+vertices, or rim/corner points of a primitive), the deepest along n and then spread along the plane
+(:func:`spread_deepest`; the plain k deepest all sit on the toe rim of GR1T2's tilted cylinder foot,
+and a step then pitched the heel 16 mm into the box): with the part's supporting plane
 h = min_{y in part} n^T y,
 
     n^T (v + J_v dq) <= h - margin        (every robot vertex on the robot's side of the plane).
@@ -85,7 +87,7 @@ class EnvironmentSettings:
         margin: penetration rows ``phi >= margin`` (m; 0 = touching allowed).
         threshold: pairs with phi below it get a row (m).
         max_rows: at most this many penetration rows (witness rows of the closest pairs first).
-        plane_vertices: plane rows per pair (the robot vertices deepest along the pair normal).
+        plane_vertices: plane rows per pair (robot vertices chosen by :func:`spread_deepest`).
     """
 
     tau: float = TAU_C
