@@ -135,6 +135,21 @@ def test_lifted_feet_are_not_in_contact_and_rolling_does_not_slide():
     assert not lifted.contact.any()
 
 
+def test_lift_off_and_touch_down_frames_are_not_contact():
+    # a flat foot in stance for 5 frames, a swing at 1.2 m/s horizontally up to 6 cm, stance again
+    z = np.array([0.0] * 5 + [0.015, 0.04, 0.06, 0.04, 0.015] + [0.0] * 5)
+    x = np.concatenate([np.zeros(5), 1.2 / FPS * np.arange(1, 6), np.full(5, 6 * 1.2 / FPS)])
+    local = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.0, 0.05, 0.0], [0.2, 0.05, 0.05]])
+    pts = local[None] + np.stack([x, np.zeros_like(x), z], axis=1)[:, None]
+    R, o = np.repeat(np.eye(3)[None], len(x), 0), np.stack([x, 0 * x, z], 1)
+    for tr in (track_foot(pts, FPS, contact_height=0.01), track_rigid_foot(local, R, o, FPS, contact_height=0.01)):
+        # frames 4 and 10 are on the floor and slow vertically (0.225 m/s), but their central
+        # difference straddles the swing
+        assert tr.contact.tolist() == [True] * 4 + [False] * 7 + [True] * 4
+        assert np.abs(tr.slide_speed[tr.contact]).max() < 1e-12
+        assert tr.slide_speed[4] == pytest.approx(0.6, abs=1e-9)  # (x5 - x3) fps / 2: half the swing speed
+
+
 def test_chunked_rigid_foot_track_equals_the_track_of_the_posed_points(g1, evaluator, rng):
     T = 7
     qs = np.repeat(_standing(g1)[None], T, axis=0)

@@ -11,8 +11,12 @@ Per foot and frame t, with the foot's hull vertices ``p_i(t)`` (:mod:`.geometry`
 * velocity of that *material* point, central differences ``u_t = (p_{i*}(t+1) - p_{i*}(t-1)) fps / 2``
   (one-sided at the clip ends).  Following the body-fixed point instead of the lowest vertex
   itself keeps a foot that rolls heel to toe at zero slide;
-* contact when ``h_t < contact_height`` and ``|u_t,z| < contact_vz`` (height and vertical speed;
-  the horizontal speed is what is measured, so it is not used to detect contact);
+* contact when that material point is below ``contact_height`` at t-1, t and t+1 (the frames its
+  velocity is differenced over) and ``|u_t,z| < contact_vz`` (height and vertical speed; the
+  horizontal speed is what is measured, so it is not used to detect contact).  Testing the height
+  at t alone counted the lift-off and touch-down frames of a swing, whose central difference
+  straddles the swing: on the built-in demo the source's own feet, locked in stance (< 1 mm
+  slide), measured 0.16 m/s mean slide (p95 1.4 m/s) that way;
 * slide speed ``|u_t,xy|`` (m/s) over the contact frames: mean, p95, max.
 """
 
@@ -101,14 +105,19 @@ def track_foot(points: np.ndarray, fps: float, z_floor: float = 0.0, contact_hei
     i_star = p[:, :, 2].argmin(axis=1)
     rows = np.arange(T)
     height = p[rows, i_star, 2] - z_floor
+    nxt, prv = np.minimum(rows + 1, T - 1), np.maximum(rows - 1, 0)
     if T < 2:
         vel = np.zeros((T, 3))
     else:
-        nxt, prv = np.minimum(rows + 1, T - 1), np.maximum(rows - 1, 0)
         span = (nxt - prv).astype(float)
         vel = (p[nxt, i_star] - p[prv, i_star]) * (fps / span)[:, None]
-    contact = (height < contact_height) & (np.abs(vel[:, 2]) < contact_vz)
-    return FootTrack(height, vel, contact)
+    window = np.stack([p[prv, i_star, 2], height + z_floor, p[nxt, i_star, 2]]) - z_floor
+    return FootTrack(height, vel, _contact(window, vel, contact_height, contact_vz))
+
+
+def _contact(window: np.ndarray, vel: np.ndarray, contact_height: float, contact_vz: float) -> np.ndarray:
+    """(T,) contact from the heights (3, T) of the tracked point at t-1, t, t+1 and its velocity (T, 3)."""
+    return (window < contact_height).all(axis=0) & (np.abs(vel[:, 2]) < contact_vz)
 
 
 def track_rigid_foot(local: np.ndarray, R: np.ndarray, o: np.ndarray, fps: float, z_floor: float = 0.0,
@@ -128,13 +137,14 @@ def track_rigid_foot(local: np.ndarray, R: np.ndarray, o: np.ndarray, fps: float
     at = lambda k: np.einsum("tij,tj->ti", R[k], l) + o[k]
     p = at(rows)
     height = p[:, 2] - z_floor
+    nxt, prv = np.minimum(rows + 1, T - 1), np.maximum(rows - 1, 0)
+    p_nxt, p_prv = at(nxt), at(prv)
     if T < 2:
         vel = np.zeros((T, 3))
     else:
-        nxt, prv = np.minimum(rows + 1, T - 1), np.maximum(rows - 1, 0)
-        vel = (at(nxt) - at(prv)) * (fps / (nxt - prv).astype(float))[:, None]
-    contact = (height < contact_height) & (np.abs(vel[:, 2]) < contact_vz)
-    return FootTrack(height, vel, contact)
+        vel = (p_nxt - p_prv) * (fps / (nxt - prv).astype(float))[:, None]
+    window = np.stack([p_prv[:, 2], p[:, 2], p_nxt[:, 2]]) - z_floor
+    return FootTrack(height, vel, _contact(window, vel, contact_height, contact_vz))
 
 
 def foot_sliding(tracks: dict[str, FootTrack]) -> dict:
