@@ -43,8 +43,11 @@ def test_stride_and_fps_resample(small_g1_correspondence, tmp_path):
                  "--stride", "3", "--fps", "20", "--quiet", "--out", str(out2)]) == 0
     res2 = RetargetResult.load(out2)
     assert res2.fps == pytest.approx(20.0) and len(res2.qpos) == 15
-    # resampled frames at the original sample times equal the solved ones
-    np.testing.assert_allclose(res2.qpos[::2], res.qpos, atol=1e-9)
+    # resampled frames at the original sample times equal the solved ones; two solves of the same
+    # frames agree to ~1e-6 rad across processes (numpy's SIMD reductions round by array alignment)
+    np.testing.assert_allclose(res2.qpos[::2], res.qpos, atol=1e-5)
+    # and the frames between them are the joint-space midpoints
+    np.testing.assert_allclose(res2.qpos[1::2, 7:], 0.5 * (res2.qpos[:-1:2, 7:] + res2.qpos[2::2, 7:]), atol=1e-12)
 
 
 def test_demo_command_writes_result_picture_and_metrics(small_g1_correspondence, tmp_path, capsys):

@@ -9,6 +9,7 @@ import numpy as np
 from umr_pin.retarget.selection import (
     farthest_point_sampling_nd,
     mean_costs,
+    segment_costs,
     select_points,
 )
 from umr_pin.sources.segments import DEFAULT_COSTS, INDEX, SEGMENTS
@@ -36,6 +37,19 @@ def test_segment_counts_costs_and_seed(rng):
     again = select_points(corr)
     assert np.array_equal(s.index, again.index)
     assert not np.array_equal(s.index, select_points(corr, seed=1).index)
+
+
+def test_leg_normal_scale_scales_only_thigh_and_shin_normals_and_keeps_the_draws(rng):
+    seg = rng.integers(0, len(SEGMENTS), 4096)
+    corr = _corr(seg, rng)
+    base, scaled = select_points(corr), select_points(corr, segment_costs(0.25))
+    assert np.array_equal(base.index, scaled.index)
+    assert np.array_equal(base.point_cost, scaled.point_cost)
+    legs = np.isin(base.segments, [INDEX[n] for n in ("leftUpLeg", "rightUpLeg", "leftLeg", "rightLeg")])
+    assert legs.any() and (~legs).any()
+    assert np.allclose(scaled.normal_cost[legs], 0.25 * base.normal_cost[legs])
+    assert np.array_equal(scaled.normal_cost[~legs], base.normal_cost[~legs])
+    assert segment_costs(1.0) == dict(DEFAULT_COSTS)
 
 
 def test_uniform_mode_is_a_joint_fps_with_mean_costs(rng):

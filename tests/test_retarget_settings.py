@@ -30,6 +30,7 @@ def test_toml_round_trip(tmp_path):
     ("[solver]\niters = 0\n", "iters"),
     ('[contacts]\ntau = "x"\n', "contacts.tau"),
     ("[targets]\nchunk_size = 1.5\n", "targets.chunk_size"),
+    ("[selection]\nleg_normal_scale = -1.0\n", "selection.leg_normal_scale"),
 ])
 def test_bad_settings_are_config_errors(tmp_path, text, word):
     p = tmp_path / "bad.toml"

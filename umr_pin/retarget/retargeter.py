@@ -60,7 +60,7 @@ from umr_pin.retarget.filter import filter_trajectory
 from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.retarget.qp import FLAG_FALLBACK
-from umr_pin.retarget.selection import Selection, select_points
+from umr_pin.retarget.selection import Selection, segment_costs, select_points
 from umr_pin.retarget.self_contact import SelfContactPairs
 from umr_pin.retarget.settings import RetargetSettings
 from umr_pin.retarget.smoothness import (
@@ -192,7 +192,8 @@ class Retargeter:
         self.model = robot.model
         model = self.model
         st = settings
-        self.selection: Selection = select_points(corr, seed=st.selection.seed,
+        self.selection: Selection = select_points(corr, segment_costs(st.selection.leg_normal_scale),
+                                                  seed=st.selection.seed,
                                                   uniform_points=st.selection.uniform_points)
         # order the selected points [point cost only | point and normal | normal only | neither] so
         # that the point and normal tracking blocks each read one contiguous run of the shared

@@ -14,6 +14,7 @@ count-weighted mean costs sum_s n_s c_s / sum_s n_s; self-contact is disabled.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -71,6 +72,21 @@ def mean_costs(costs: Mapping[str, SegmentCost] = DEFAULT_COSTS) -> tuple[float,
     p = np.array([c.point_cost for c in costs.values()])
     q = np.array([c.normal_cost for c in costs.values()])
     return float(n @ p / n.sum()), float(n @ q / n.sum())
+
+
+#: Segments (thighs, shins) whose normal cost ``segment_costs(leg_normal_scale)`` multiplies.
+LEG_NORMAL_SEGMENTS = ("leftUpLeg", "rightUpLeg", "leftLeg", "rightLeg")
+
+
+def segment_costs(leg_normal_scale: float = 1.0,
+                  costs: Mapping[str, SegmentCost] = DEFAULT_COSTS) -> dict[str, SegmentCost]:
+    """``costs`` with the normal cost of :data:`LEG_NORMAL_SEGMENTS` times ``leg_normal_scale``.
+
+    Counts and point costs are unchanged, so the selected set I (the seeded draws) stays the same;
+    unsegmented sources take the count-weighted mean of the scaled table.
+    """
+    return {name: dataclasses.replace(c, normal_cost=c.normal_cost * float(leg_normal_scale))
+            if name in LEG_NORMAL_SEGMENTS else c for name, c in costs.items()}
 
 
 def select_points(corr, costs: Mapping[str, SegmentCost] = DEFAULT_COSTS, seed: int = 0,

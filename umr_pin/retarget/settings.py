@@ -69,14 +69,25 @@ class SelectionSettings:
     Attributes:
         seed: seed of the per-segment uniform draws (reference 0) and of the FPS start.
         uniform_points: |I| of the uniform mode for unsegmented sources (reference 456).
+        leg_normal_scale: factor on the normal cost of the UpLeg and Leg segments (reference 1;
+            default 0).  Why: the scaled human's proportions rarely match the robot's (G1: T-pose
+            hips 0.83 m high, the scaled demo source's 0.71 m), so thigh/shin normals copied from
+            the human contradict the leg points: on the G1 demo the swing foot points stayed 4.6-5.2 cm
+            below their targets (robot feet lifted 0-2.8 cm while the scaled source lifted 4-8 cm);
+            with the leg normals off the converged per-frame optimum is 0.9 cm below, and the ankle
+            frames lift 3.2-5.8 cm per step (reference settings: 1.7-3.7 cm).  Foot, torso and arm
+            normals keep their costs.
     """
 
     seed: int = 0
     uniform_points: int = 456
+    leg_normal_scale: float = 0.0
 
     def __post_init__(self) -> None:
         if self.uniform_points < 1:
             raise ConfigError(f"selection.uniform_points must be >= 1, got {self.uniform_points}")
+        if not self.leg_normal_scale >= 0:
+            raise ConfigError(f"selection.leg_normal_scale must be >= 0, got {self.leg_normal_scale}")
 
 
 @dataclass(frozen=True)
@@ -90,7 +101,14 @@ class ContactSettings:
         strength_floor: lower clip of the contact strength clip((tau - h_rel)/tau, floor, 1).
         ground_cost: cost of a contact height row, times strength^2 (reference row scale 10 s).
         anchors: enable the no-slip anchors.
-        anchor_cost: cost of an anchor row, times strength^2 (reference row scale 5 s).
+        anchor_cost: cost of an anchor row, times strength^2 (reference row scale 5 s, i.e. 25;
+            default 800).  Why: at 25 the foot point tracking (cost 10 on 30 points following the
+            source) drags the planted foot; on the G1 demo (leg normals off) the robot's foot slid
+            0.067 m/s mean (median 0.054) over the frames where the source foot is locked; 400: 0.028
+            (0.019), 1600: 0.015 (0.009) but 1.2 mm self-penetration.  With 800 and leg normals off
+            the evaluator's foot sliding on the G1 demo is mean 0.204 m/s, median 0.021 (reference
+            settings: 0.283, median 0.091); swing lift is unchanged (anchors release when the
+            source point lifts).
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
@@ -104,7 +122,7 @@ class ContactSettings:
     strength_floor: float = 0.05
     ground_cost: float = 100.0
     anchors: bool = True
-    anchor_cost: float = 25.0
+    anchor_cost: float = 800.0
     self_contact: bool = True
     self_topk: int = 256
     self_rank_min: float = 0.1
@@ -145,7 +163,10 @@ class ConstraintSettings:
         floor_collision: CollisionSet objects stay above the floor.
         floor_margin: clearance of the collision objects (m).
         self_collision: non-adjacent CollisionSet pairs keep apart.
-        self_margin: signed-distance margin (m; reference -0.001).
+        self_margin: signed-distance margin (m; reference -0.001, default 0).  Why: the
+            linearised rows overshoot the margin by ~0.2 mm, so -0.001 gave 1.22 mm on the G1 demo
+            (hip against torso, 1.2 % of frames; over the evaluator's 1 mm tolerance); 0 gives
+            0.07 mm with the same tracking and foot sliding.
         collision_threshold: candidate distance of collision rows (m).
         collision_max_rows: at most this many rows per collision block.
     """
@@ -157,7 +178,7 @@ class ConstraintSettings:
     floor_collision: bool = True
     floor_margin: float = 0.0
     self_collision: bool = True
-    self_margin: float = -0.001
+    self_margin: float = 0.0
     collision_threshold: float = 0.1
     collision_max_rows: int = 64
 
