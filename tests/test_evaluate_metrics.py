@@ -242,6 +242,12 @@ def test_source_contacts_the_robot_keeps_give_recall_and_precision(g1, evaluator
     # the robot stands still while the source pelvis moves 0.1 m/s * scale
     root = rep.metrics["root_path"]
     assert root["final"] == pytest.approx(0.1 * (T - 1) / FPS * root["scale"], rel=1e-9)
+    # the source's feet drift with it at 0.1 m/s: its own sliding, at the robot's size, is 0.1 * scale
+    src = rep.metrics["source_foot_sliding"]
+    assert src["scale"] == pytest.approx(g1.height / 1.7, rel=1e-9)
+    assert src["feet"]["right"]["mean"] == pytest.approx(0.1 * src["scale"], rel=1e-9)
+    assert src["max"] == pytest.approx(0.1 * src["scale"], rel=1e-9)
+    assert rep.metrics["foot_sliding"]["max"] == pytest.approx(0.0, abs=1e-12)  # the robot stands still
 
 
 def test_time_mapping_to_source_frames():

@@ -80,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
           f"({len(qs) / max(t2 - t1, 1e-9):.0f} frames/s)", file=sys.stderr)
     print(f"  floor penetration max {100 * m['floor']['max_depth']:.2f} cm; self-penetration max "
           f"{100 * m['self_penetration']['max_depth']:.2f} cm; joint-limit violations "
-          f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s", file=sys.stderr)
+          f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s"
+          + (f" (source, scaled to the robot: {m['source_foot_sliding']['mean']:.3f})"
+             if m.get("source_foot_sliding") else ""), file=sys.stderr)
     for suffix in (".npz", ".png") + (() if args.no_gif else (".gif",)):
         print(stem.with_suffix(suffix))
     print(f"{stem}_metrics.json")

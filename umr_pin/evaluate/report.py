@@ -14,6 +14,8 @@ smoothness        joint velocity / acceleration / jerk p95 and max              
 root_smoothness   root speed / acceleration / jerk p95 and max (m/s ...)              :mod:`.smoothness`
 foot_sliding      horizontal speed of the feet's lowest points in contact (m/s)       :mod:`.feet`
 contacts          source ground-contact recall / precision (with a source)            :mod:`.source_contacts`
+source_foot_      the source's own foot sliding by the same definition, speeds scaled :func:`scaled_sliding`
+sliding           to the robot (with a segmented source): the baseline of foot_sliding
 root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
 fidelity          bound-point position / normal errors and source self-contacts kept    :mod:`.fidelity`
                   (with a correspondence)
@@ -239,13 +241,14 @@ class RobotEvaluator:
         s = self.settings
         ids = source_frames(len(qs), traj.fps, source, traj.frame_ids)
         out: dict = {}
+        scale = self._scale(source, correspondence)
         if source.segments is not None:
             src_tracks = source_foot_tracks(source, ids, traj.fps, s.contact_height, s.contact_vz)
             out["contacts"] = contact_preservation(src_tracks, tracks)
+            out["source_foot_sliding"] = scaled_sliding(foot_sliding(src_tracks), scale)
         else:
-            out["contacts"] = None
+            out["contacts"] = out["source_foot_sliding"] = None
             log.info("source has no segment labels; ground-contact preservation skipped")
-        scale = self._scale(source, correspondence)
         out["root_path"] = _pop_series(root_path_deviation(qs[:, :3], source_pelvis(source, ids), scale),
                                        "root_path_deviation", series)
         if correspondence is not None:
@@ -255,6 +258,19 @@ class RobotEvaluator:
             series["self_contacts_kept"] = fid["self_contacts"].pop("kept_share_per_frame")
             out["fidelity"] = _pop_series(fid, "fidelity", series)
         return out
+
+
+def scaled_sliding(sliding: dict, scale: float) -> dict:
+    """:func:`~.feet.foot_sliding` statistics with every speed times ``scale`` (source m/s -> robot m/s).
+
+    The source's own feet measured by the same definition, at the robot's size, are the baseline of
+    the robot's ``foot_sliding``: a source foot that skims the floor in swing counts as sliding for
+    both.  Contact shares and heights are left in the source's units.
+    """
+    out = {k: (v * scale if k in ("mean", "median", "p95", "max") else v) for k, v in sliding.items()}
+    out["feet"] = {side: {**f, "mean": f["mean"] * scale} for side, f in sliding["feet"].items()}
+    out["scale"] = float(scale)
+    return out
 
 
 def evaluate(traj, robot, source=None, correspondence=None, settings: EvalSettings = EvalSettings()) -> ClipReport:
