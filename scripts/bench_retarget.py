@@ -233,7 +233,7 @@ def nearest_correspondence(robot, motion, n: int = 4096, seed: int = 0):
 
     from scipy.spatial import cKDTree
 
-    from umr_pin.correspondence.sampling import sample_even
+    from umr_pin.sampling import sample_even
     from umr_pin.robot.surface import robot_surface
 
     tpl, faces = np.asarray(motion.template), np.asarray(motion.faces)

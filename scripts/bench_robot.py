@@ -45,7 +45,7 @@ def bench_coverage(robot_id: str = "g1", n_points: int = 4096, oversamples=(8, 3
     """Covering radius (m) of the FPS points over 200k exterior samples, per candidate oversampling."""
     from scipy.spatial import cKDTree
 
-    from umr_pin.correspondence.sampling import sample_surface
+    from umr_pin.sampling import sample_surface
     from umr_pin.robot import RobotModel
     from umr_pin.robot.surface import robot_surface
 

@@ -9,7 +9,7 @@ from umr_pin.correspondence.binding import (
     point_labels,
     vertex_normals,
 )
-from umr_pin.correspondence.sampling import sample_surface
+from umr_pin.sampling import sample_surface
 
 
 def test_points_on_the_surface_bind_to_themselves(rng):

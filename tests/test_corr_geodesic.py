@@ -5,7 +5,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from umr_pin.correspondence.geodesic import edge_pairs, geodesic_knn, sample_graph
-from umr_pin.correspondence.sampling import sample_even, sample_surface
+from umr_pin.sampling import sample_even, sample_surface
 
 
 def _folded_sheet():

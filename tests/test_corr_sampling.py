@@ -1,10 +1,10 @@
-"""Tests of umr_pin.correspondence.sampling: area weighting, barycentric placement, FPS."""
+"""Tests of umr_pin.sampling: area weighting, barycentric placement, FPS."""
 
 import numpy as np
 import pytest
 import trimesh
 
-from umr_pin.correspondence.sampling import (
+from umr_pin.sampling import (
     face_areas,
     farthest_point_sampling,
     sample_even,

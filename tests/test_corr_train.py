@@ -8,7 +8,7 @@ from scipy.spatial import cKDTree
 
 from umr_pin.correspondence.geodesic import geodesic_knn
 from umr_pin.correspondence.losses import chamfer_loss_dense
-from umr_pin.correspondence.sampling import sample_even
+from umr_pin.sampling import sample_even
 from umr_pin.correspondence.train import TrainSettings, augment, train_correspondence
 from umr_pin.errors import ConfigError, InputError
 

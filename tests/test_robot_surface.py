@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 import trimesh
 
-from umr_pin.correspondence.sampling import sample_surface
+from umr_pin.sampling import sample_surface
 from umr_pin.robot import RobotModel
 from umr_pin.robot.exterior import ray_intersector
 from umr_pin.robot.meshes import geometry_mesh

@@ -43,7 +43,7 @@ from .quality import (
     semantic_joint_sets,
     uncovered_links,
 )
-from .sampling import (
+from umr_pin.sampling import (
     SurfaceSamples,
     face_areas,
     farthest_point_sampling,

@@ -67,7 +67,7 @@ from .cache import cache_key
 from .canonical import CanonicalFrame, pelvis_center_from_segments, proportional_warp, template_order
 from .correspondence import Correspondence, link_names
 from .geodesic import geodesic_knn
-from .sampling import OVERSAMPLE, face_areas, sample_even
+from umr_pin.sampling import OVERSAMPLE, face_areas, sample_even
 from .train import TrainSettings, train_correspondence
 
 log = logging.getLogger(__name__)

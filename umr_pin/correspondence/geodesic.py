@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from umr_pin.errors import InputError
 
-from .sampling import face_areas
+from umr_pin.sampling import face_areas
 
 log = logging.getLogger(__name__)
 

@@ -51,7 +51,7 @@ def farthest_point_sampling_nd(x: np.ndarray, count: int, start: int = 0) -> np.
 
     d_i = min over chosen s of ||x_i - x_s||^2; each step takes argmax d.  O(M count).
     """
-    # Hand-written: umr_pin.correspondence.sampling.farthest_point_sampling is 3-D only and no
+    # Hand-written: umr_pin.sampling.farthest_point_sampling is 3-D only and no
     # installed library offers CPU FPS; this is the same greedy rule in D dimensions.
     x = np.asarray(x, dtype=float)
     m = len(x)

@@ -23,7 +23,7 @@ Surface at the sampling pose ``q`` (default ``robot.tpose``)
 
 Sampling
     ``n_points x oversample`` candidates area-weighted on the exterior faces, then farthest-point
-    sampling down to ``n_points`` (:mod:`umr_pin.correspondence.sampling`).  The reference draws
+    sampling down to ``n_points`` (:mod:`umr_pin.sampling`).  The reference draws
     ``N x 8 x 12`` candidates on *all* faces and discards the hidden ones (about 40 per point
     survive on G1 / Talos); drawing ``N x 32`` on the exterior faces directly gives the same
     distribution and the same coverage (``scripts/bench_robot.py coverage``, N = 4096: largest
@@ -53,7 +53,7 @@ import numpy as np
 import pinocchio as pin
 import trimesh
 
-from umr_pin.correspondence.sampling import (
+from umr_pin.sampling import (
     MIN_FACE_AREA,
     farthest_point_sampling,
     sample_surface,

@@ -1,7 +1,7 @@
 """Environment surface samples: area-weighted points on every object, moved with the object per frame.
 
 Each object's mesh is sampled in its own frame with
-:func:`umr_pin.correspondence.sampling.sample_even` (area-weighted candidates thinned by farthest-point
+:func:`umr_pin.sampling.sample_even` (area-weighted candidates thinned by farthest-point
 sampling, the reference's 1024 points per object), so point m of object k is fixed in that frame and
 at frame t lies at
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from umr_pin.correspondence.sampling import sample_even
+from umr_pin.sampling import sample_even
 from umr_pin.scene.objects import Scene
 
 #: Reference points per object.
