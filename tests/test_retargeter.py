@@ -106,6 +106,15 @@ def test_bidirectional_recovers_and_frame_subset(scene):
     joint_rms, point_max = _errors(sub, res.qpos)
     assert joint_rms < 0.05 and point_max < 0.01, (joint_rms, point_max)
     assert np.array_equal(res.frame_ids, frames) and res.extras["choice"].shape == (len(frames),)
+    assert res.fps == scene.motion.fps  # consecutive frames keep the source rate
+
+
+def test_result_fps_follows_the_frame_step():
+    from umr_pin.retarget.retargeter import _even_step
+
+    assert _even_step(np.arange(0, 24, 3)) == 3 and _even_step(np.arange(5)) == 1
+    assert _even_step(np.array([0, 1, 3])) == 1 and _even_step(np.array([7])) == 1
+    assert _even_step(np.array([6, 3, 0])) == 1  # a reversed selection is not a stride
 
 
 def test_streaming_step_equals_the_unfiltered_run(scene):

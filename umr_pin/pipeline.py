@@ -118,8 +118,7 @@ def retarget_motion(robot, corr, motion, settings=None, frames: FrameSelection =
     settings = settings or RetargetSettings()
     ids = frames.indices(motion.n_frames, str(motion.provenance.get("path", "the clip")))
     retargeter = Retargeter(robot, corr, settings, scene=scene)
-    result = retargeter.run(motion, ids, progress=progress)
-    result = dataclasses.replace(result, fps=float(motion.fps) / int(frames.stride))
+    result = retargeter.run(motion, ids, progress=progress)   # fps = source fps / stride
     if fps is not None:
         result = resample_result(result, fps)
     return result

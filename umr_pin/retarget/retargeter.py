@@ -166,6 +166,12 @@ class _OncePerFrame:
         return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids)
 
 
+def _even_step(ids: np.ndarray) -> int:
+    """The common step of frame ids ``ids`` when they are evenly spaced and increasing, else 1."""
+    steps = np.diff(ids)
+    return int(steps[0]) if len(steps) and steps[0] > 0 and np.all(steps == steps[0]) else 1
+
+
 class Retargeter:
     """Correspondence-guided retargeting of surface motions onto one robot.
 
@@ -407,7 +413,11 @@ class Retargeter:
 
     # -------------------------------------------------------------------------------------- API
     def run(self, motion, frames: np.ndarray | None = None, progress: bool = True) -> RetargetResult:
-        """Retarget ``motion`` (a SurfaceMotion) over ``frames`` (default all) -> RetargetResult."""
+        """Retarget ``motion`` (a SurfaceMotion) over ``frames`` (default all) -> RetargetResult.
+
+        The result's fps is ``motion.fps / k`` when ``frames`` are evenly spaced by ``k`` source
+        frames, else ``motion.fps`` (``frame_ids`` then says which source frames were solved).
+        """
         ids = np.arange(motion.n_frames) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
         if len(ids) == 0:
             raise InputError("Retargeter.run: frames is empty; expected at least one frame id")
@@ -445,7 +455,8 @@ class Retargeter:
         Q = self.limits.clamp(self.model, Q)
         prov = getattr(motion, "provenance", {}) or {}
         return RetargetResult(
-            qpos=Q, joint_names=tuple(self.robot.joint_names), fps=float(motion.fps), robot_id=str(self.robot.id),
+            qpos=Q, joint_names=tuple(self.robot.joint_names), fps=float(motion.fps) / _even_step(ids),
+            robot_id=str(self.robot.id),
             frame_ids=ids, robot_description=str(getattr(self.robot.spec, "description", "")),
             robot_hash=str(self.robot.description_hash), source_path=str(prov.get("path", "")),
             source_format=str(prov.get("format", "")), source_hash=str(prov.get("hash", "")),
