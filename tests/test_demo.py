@@ -42,6 +42,20 @@ def test_metadata(clip, body):
     np.testing.assert_array_equal(motion.segments, body.segment_labels())
 
 
+def test_hash_is_the_content_hash(clip, body):
+    from umr_pin.sources.anny_body import anny_surface_motion
+    from umr_pin.sources.demo import demo_arrays
+
+    motion = clip[0]
+    h = motion.provenance["hash"]
+    assert len(h) == 16 and int(h, 16) >= 0
+    L, p = demo_arrays(body)
+    assert anny_surface_motion(body, L, p, FPS).provenance["hash"] == h      # same content, same hash
+    p[5, 0] += 1e-6
+    assert anny_surface_motion(body, L, p, FPS).provenance["hash"] != h      # an edited clip differs
+    assert anny_surface_motion(body, L, p, FPS, {"hash": "given"}).provenance["hash"] == "given"
+
+
 def test_lowest_point_on_floor(clip):
     _, verts, _ = clip
     lowest = verts[..., 2].min(axis=1)

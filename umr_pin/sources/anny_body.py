@@ -482,13 +482,22 @@ def anny_surface_motion(body: AnnyBody, local_rotations: np.ndarray, root_transl
         root_translation: (T, 3) root (Hips head) positions, world frame, metres.
         fps: frames per second.
         provenance: where the motion came from (``path``, ``format`` ...); body settings are added.
+            Without a ``hash``, the hash is the content's: sha256 of the rotations, the root
+            translations, the fps and the body's rest vertices (first 16 hex digits), so an edited
+            built-in clip never matches results made from the old one.
     """
     L = np.asarray(local_rotations, dtype=float)
     p = np.asarray(root_translation, dtype=float)
     if L.ndim != 4 or L.shape[1:] != (body.n_bones, 3, 3) or p.shape != (L.shape[0], 3):
         raise InputError(f"local_rotations must be (T, {body.n_bones}, 3, 3) and root_translation (T, 3); "
                          f"got {L.shape} and {p.shape}")
-    return lazy_anny_surface_motion(body, lambda ids: (L[ids], p[ids]), len(L), fps, provenance)
+    prov = dict(provenance or {})
+    if "hash" not in prov:
+        h = hashlib.sha256()
+        for a in (L, p, np.array([fps], dtype=float), np.asarray(body.template, dtype=float)):
+            h.update(np.ascontiguousarray(a).tobytes())
+        prov["hash"] = h.hexdigest()[:16]
+    return lazy_anny_surface_motion(body, lambda ids: (L[ids], p[ids]), len(L), fps, prov)
 
 
 def lazy_anny_surface_motion(body: AnnyBody, drive: DriveFn, n_frames: int, fps: float,

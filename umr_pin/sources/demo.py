@@ -260,7 +260,7 @@ def demo_motion(body: AnnyBody | None = None) -> SurfaceMotion:
     body = AnnyBody.load() if body is None else body
     L, p = demo_arrays(body)
     return anny_surface_motion(body, L, p, fps=FPS,
-                               provenance={"path": "builtin:demo", "format": "demo", "hash": "demo-v1"})
+                               provenance={"path": "builtin:demo", "format": "demo"})
 
 
 __all__ = ["FPS", "Key", "demo_arrays", "demo_keys", "demo_motion", "stance_masks"]

@@ -209,8 +209,7 @@ def step_box(body: AnnyBody, pace: float = STEP_PACE) -> InteractionDemo:
     lo = np.array([*(xy.min(axis=0) - FOOT_MARGIN), 0.0])
     hi = np.array([*(xy.max(axis=0) + FOOT_MARGIN), H])
     contact = on_box["Left"] | on_box["Right"]
-    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:step_box", "format": "demo",
-                                                    "hash": "step_box-v1"})
+    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:step_box", "format": "demo"})
     return InteractionDemo("step_box", motion, Scene((_box_object("box", lo, hi),)), contact,
                            {s: (feet[s][0], feet[s][2]) for s in feet})
 
@@ -236,8 +235,7 @@ def sit_box(body: AnnyBody) -> InteractionDemo:
     front = hip[0] + SEAT_FRONT
     under = seat & (v[:, 0] > lo[0]) & (v[:, 0] < front)
     hi = np.array([front, hip[1] + 0.25, float(v[under, 2].min())])
-    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:sit_box", "format": "demo",
-                                                    "hash": "sit_box-v1"})
+    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:sit_box", "format": "demo"})
     return InteractionDemo("sit_box", motion, Scene((_box_object("box", lo, hi),)), sit,
                            {s: (feet[s][0], feet[s][2]) for s in feet})
 
@@ -299,8 +297,7 @@ def carry_box(body: AnnyBody) -> InteractionDemo:
     P = np.concatenate([centre, matrix_to_quat_xyzw(Rz)], axis=1)
     v, f = box_mesh(np.array([CARRY_DEPTH, width, CARRY_HEIGHT]))
     box = SceneObject("box", v, f, P, held=True)
-    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:carry_box", "format": "demo",
-                                                    "hash": "carry_box-v1"})
+    motion = anny_surface_motion(body, L, p, FPS, {"path": "builtin:carry_box", "format": "demo"})
     return InteractionDemo("carry_box", motion, Scene((box,)), np.ones(len(times), bool),
                            {s: (feet[s][0], feet[s][2]) for s in feet})
 
