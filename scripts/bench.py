@@ -175,12 +175,7 @@ def section_batch(quick: bool) -> dict:
 def _point_correspondence(corr):
     from umr_pin.evaluate.fidelity import PointCorrespondence
 
-    return PointCorrespondence(robot_joint=np.asarray(corr.robot_joint_ids), robot_local=np.asarray(corr.robot_local_points),
-                               # normals left out: fidelity() reuses its n_src counter for the normals when
-                               # they are given (ValueError on the self-contact recall), see the report
-                               robot_normal=None, source_face=np.asarray(corr.human_faces),
-                               source_barycentric=np.asarray(corr.human_bary), segment=np.asarray(corr.segments),
-                               scale=float(corr.scale))
+    return PointCorrespondence.from_correspondence(corr)
 
 
 def _clip_row(metrics: dict) -> dict:

@@ -316,6 +316,22 @@ def test_source_self_contacts_kept_by_the_robot(g1, robot_gap, labels, expected)
     assert sc["recall"] == expected
 
 
+@pytest.mark.parametrize("robot_normal, angle", [((0.0, 0.0, 1.0), 0.0), ((1.0, 0.0, 0.0), 90.0)])
+def test_normal_angles_next_to_self_contacts(g1, robot_normal, angle):
+    ev = RobotEvaluator(g1, EvalSettings(self_collision=False))
+    qs = np.repeat(_standing(g1)[None], 3, axis=0)  # root unrotated: joint 1's frame is the world's
+    tri = np.array([[0.0, 0.0, 1.0], [0.01, 0.0, 1.0], [0.0, 0.01, 1.0]])  # normal +z
+    src = np.concatenate([tri, tri + [0.015, 0.0, 0.0]])
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    motion = SurfaceMotion(src, faces, None, FPS, 3, lambda ids: np.repeat(src[None], len(ids), axis=0))
+    local = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    corr = PointCorrespondence(np.array([1, 1]), local, np.tile(robot_normal, (2, 1)), np.array([0, 1]),
+                               np.full((2, 3), 1 / 3), np.array([INDEX["leftHand"], INDEX["torso"]]))
+    fid = ev.evaluate(_traj(g1, qs), source=motion, correspondence=corr).metrics["fidelity"]
+    assert fid["normal_angle_mean_deg"] == pytest.approx(angle, abs=1e-6)
+    assert fid["self_contacts"]["source_pairs"] == 3 and fid["self_contacts"]["recall"] == 1.0
+
+
 def test_correspondence_without_source_is_an_error(g1, evaluator):
     qs = np.repeat(_standing(g1)[None], 2, axis=0)
     corr = PointCorrespondence(np.array([1]), np.zeros((1, 3)), None, np.array([0]), np.array([[1.0, 0, 0]]),

@@ -53,6 +53,14 @@ class PointCorrespondence:
     segment: np.ndarray
     scale: float = 1.0
 
+    @classmethod
+    def from_correspondence(cls, corr) -> "PointCorrespondence":
+        """The evaluator's view of a Stage I :class:`umr_pin.correspondence.Correspondence`."""
+        return cls(robot_joint=np.asarray(corr.robot_joint_ids), robot_local=np.asarray(corr.robot_local_points),
+                   robot_normal=np.asarray(corr.robot_local_normals), source_face=np.asarray(corr.human_faces),
+                   source_barycentric=np.asarray(corr.human_bary), segment=np.asarray(corr.segments),
+                   scale=float(corr.scale))
+
     def __post_init__(self) -> None:
         n = len(np.asarray(self.robot_joint))
         for name in ("robot_local", "source_face", "source_barycentric", "segment"):
@@ -103,10 +111,10 @@ def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointC
             n_src, n_kept = n_src + len(pairs), n_kept + int(kept.sum())
             kept_series.append(kept.mean() if len(pairs) else np.nan)
             if corr.robot_normal is not None:
-                n_src = interpolate(vertex_normals(verts[k], faces), faces, corr.source_face, corr.source_barycentric)
-                n_src /= np.maximum(np.linalg.norm(n_src, axis=1, keepdims=True), 1e-12)
+                nrm = interpolate(vertex_normals(verts[k], faces), faces, corr.source_face, corr.source_barycentric)
+                nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
                 n_rob = np.einsum("nij,nj->ni", R, corr.robot_normal)
-                cos = np.clip(np.einsum("ni,ni->n", n_rob, n_src), -1.0, 1.0)
+                cos = np.clip(np.einsum("ni,ni->n", n_rob, nrm), -1.0, 1.0)
                 angs.append(np.degrees(np.arccos(cos)))
     e = np.stack(errs)
     a = np.stack(angs) if angs else None
