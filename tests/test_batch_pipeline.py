@@ -55,6 +55,24 @@ def test_retarget_clip_rejects_a_non_correspondence_mapping(shared_data, tmp_pat
         retarget_clip(src, "g1", tmp_path / "o.npz", {}, FrameSelection(end=2), {"marker": np.ones(1)})
 
 
+def test_cached_robot_gives_the_same_clip_as_a_fresh_one(shared_data, small_g1_correspondence, tmp_path):
+    from umr_pin.batch import pipeline as bp
+    from umr_pin.correspondence.correspondence import Correspondence
+
+    _, path = small_g1_correspondence
+    corr = Correspondence.load(path)
+    a, b = sorted((shared_data / "bvh").glob("*.bvh"))[:2]
+    frames = FrameSelection(end=8, stride=2)
+    bp.ROBOTS = bp.RobotCache()
+    retarget_clip(b, "g1", tmp_path / "fresh.npz", {}, frames, corr)
+    cached = bp.ROBOTS.get("g1")
+    retarget_clip(a, "g1", tmp_path / "a.npz", {}, frames, corr)  # another clip on the same objects
+    retarget_clip(b, "g1", tmp_path / "again.npz", {}, frames, corr)
+    assert len(bp.ROBOTS) == 1 and bp.ROBOTS.get("g1") is cached
+    fresh, again = (RetargetResult.load(tmp_path / n).qpos for n in ("fresh.npz", "again.npz"))
+    np.testing.assert_allclose(again, fresh, atol=1e-5)
+
+
 def test_batch_end_to_end_on_cmu_clips(shared_data, small_g1_correspondence, tmp_path, capsys):
     robot, corr = small_g1_correspondence
     motions = tmp_path / "motions"

@@ -106,8 +106,12 @@ def correspondence_for(robot, motion, settings=None, force: bool = False, progre
 
 
 def retarget_motion(robot, corr, motion, settings=None, frames: FrameSelection = FrameSelection(),
-                    progress: bool = True, scene=None, fps: float | None = None):
+                    progress: bool = True, scene=None, fps: float | None = None, collision_set=None,
+                    floor_hull=None):
     """Stage II on the selected frames; ``fps`` resamples the result (slerp for the root).
+
+    ``collision_set`` / ``floor_hull``: the robot's prebuilt collision geometry (see
+    :class:`~umr_pin.retarget.retargeter.Retargeter`), for callers that retarget many clips.
 
     Returns:
         the :class:`~umr_pin.io.result.RetargetResult` (fps = source fps / stride, or ``fps``).
@@ -117,7 +121,8 @@ def retarget_motion(robot, corr, motion, settings=None, frames: FrameSelection =
 
     settings = settings or RetargetSettings()
     ids = frames.indices(motion.n_frames, str(motion.provenance.get("path", "the clip")))
-    retargeter = Retargeter(robot, corr, settings, scene=scene)
+    retargeter = Retargeter(robot, corr, settings, scene=scene, collision_set=collision_set,
+                            floor_hull=floor_hull)
     result = retargeter.run(motion, ids, progress=progress)   # fps = source fps / stride
     if fps is not None:
         result = resample_result(result, fps)

@@ -26,6 +26,10 @@ clip is Anny-driven (BVH, demo: same mesh topology, :func:`umr_pin.pipeline.stag
 built on the clip's own template; otherwise the clip's own one from the Stage I cache
 (:func:`umr_pin.pipeline.correspondence_for`).  Either way :func:`umr_pin.pipeline.adapt_to_motion`
 takes the human height and scale from the clip's body.
+
+Per worker process, :data:`ROBOTS` keeps the robot model and its collision geometry across clips
+(loading G1 and building its convex hulls took 4-5 s of every clip); a worker runs one clip at a time,
+so the cached objects are never used by two clips at once.
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ import logging
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+from collections import OrderedDict
 
 from umr_pin.batch.jobs import FrameSelection
 from umr_pin.errors import ConfigError, InputError
@@ -119,6 +125,41 @@ def _uses_shared(corr, motion) -> bool:
     return str(corr.template_hash) == template_hash(*template_arrays(motion))
 
 
+class RobotCache:
+    """The last ``size`` robots of a process with their collision geometry, keyed by id or path.
+
+    ``get(spec)`` -> ``(RobotModel, CollisionSet, floor hull corners)``; the geometry does not depend on
+    the clip, the correspondence or the solver settings.
+    """
+
+    def __init__(self, size: int = 2):
+        self.size = int(size)
+        self._items: OrderedDict[str, tuple] = OrderedDict()
+
+    def get(self, spec: str) -> tuple:
+        from umr_pin.retarget.retargeter import link_hull_corners
+        from umr_pin.robot.collision import CollisionSet
+        from umr_pin.robot.model import RobotModel
+
+        key = str(spec)
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        robot = RobotModel.load(spec)
+        item = (robot, CollisionSet(robot), link_hull_corners(robot))
+        self._items[key] = item
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return item
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+#: The robots of this worker process (see the module docstring).
+ROBOTS = RobotCache()
+
+
 def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, settings: dict[str, Any],
                   frames: FrameSelection, correspondence) -> dict[str, Any]:
     """Retarget one source file onto ``robot`` and write the result to ``out_path`` (module docstring).
@@ -141,7 +182,6 @@ def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, sett
     """
     from umr_pin.correspondence.correspondence import Correspondence
     from umr_pin.pipeline import adapt_to_motion, correspondence_for, retarget_motion
-    from umr_pin.robot.model import RobotModel
     from umr_pin.sources.load import load_motion
 
     solve, options, fps = split_settings(settings)
@@ -151,13 +191,14 @@ def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, sett
     if correspondence is not None and not isinstance(correspondence, Correspondence):
         raise InputError("--correspondence: the file is not a Stage I correspondence written by "
                          "`umr-pin correspondence` (it lacks the Correspondence fields)")
-    model = RobotModel.load(robot)
+    model, collision_set, floor_hull = ROBOTS.get(robot)
     if correspondence is not None and _uses_shared(correspondence, motion):
         correspondence.check_robot(model)
         corr = adapt_to_motion(correspondence, motion)
     else:
         corr = correspondence_for(model, motion, progress=False)
-    result = retarget_motion(model, corr, motion, solve, selection, progress=False, fps=fps)
+    result = retarget_motion(model, corr, motion, solve, selection, progress=False, fps=fps,
+                             collision_set=collision_set, floor_hull=floor_hull)
     result.save(out_path)
     fmt = str((motion.provenance or {}).get("format", ""))
     log.debug("%s: %s source, %d frames written to %s", input_path, fmt, len(result.qpos), out_path)
