@@ -208,7 +208,7 @@ def test_g1_crossed_legs_penetrate_and_neutral_does_not(g1):
 
 
 # ------------------------------------------------------------------------------------------ source
-def _box_source(foot_z: np.ndarray, fps: float = FPS) -> SurfaceMotion:
+def _box_source(foot_z: np.ndarray, fps: float = FPS, speed: float = 0.1) -> SurfaceMotion:
     """Three vertex clusters (left foot, right foot, hips); the feet at heights foot_z (T, 2)."""
     template = np.array([[0, 0.1, 0.0], [0.1, 0.1, 0.0], [0, 0.1, 0.05],
                          [0, -0.1, 0.0], [0.1, -0.1, 0.0], [0, -0.1, 0.05],
@@ -220,7 +220,7 @@ def _box_source(foot_z: np.ndarray, fps: float = FPS) -> SurfaceMotion:
         v = np.repeat(template[None], len(ids), axis=0)
         v[:, 0:3, 2] += foot_z[ids, 0, None]
         v[:, 3:6, 2] += foot_z[ids, 1, None]
-        v[:, :, 0] += 0.1 * ids[:, None] / fps  # walks forward at 0.1 m/s (pelvis path)
+        v[:, :, 0] += speed * ids[:, None] / fps  # walks forward at ``speed`` m/s (pelvis path)
         return v
 
     return SurfaceMotion(template, faces, seg, fps, len(foot_z), pose)
@@ -248,6 +248,21 @@ def test_source_contacts_the_robot_keeps_give_recall_and_precision(g1, evaluator
     assert src["feet"]["right"]["mean"] == pytest.approx(0.1 * src["scale"], rel=1e-9)
     assert src["max"] == pytest.approx(0.1 * src["scale"], rel=1e-9)
     assert rep.metrics["foot_sliding"]["max"] == pytest.approx(0.0, abs=1e-12)  # the robot stands still
+
+
+def test_planted_sliding_counts_only_frames_where_the_source_foot_is_planted(g1, evaluator):
+    T = 31
+    foot_z = np.zeros((T, 2))
+    foot_z[16:, 0] = 0.3                                 # the source lifts its left foot half way
+    qs = np.repeat(_standing(g1)[None], T, axis=0)
+    qs[:, 0] += 0.05 * np.arange(T) / FPS                # the robot drags both feet at 5 cm/s
+    rep = evaluator.evaluate(_traj(g1, qs, frame_ids=np.arange(T)), source=_box_source(foot_z, speed=0.0))
+    ps = rep.metrics["planted_sliding"]
+    assert ps["mean"] == pytest.approx(0.05, abs=1e-9) and ps["max"] == pytest.approx(0.05, abs=1e-9)
+    assert ps["feet"]["right"]["frames"] == T and ps["feet"]["left"]["frames"] < 16
+    # a source that itself walks at 10 cm/s (7.8 cm/s at G1's size) plants nothing
+    moving = evaluator.evaluate(_traj(g1, qs, frame_ids=np.arange(T)), source=_box_source(foot_z, speed=0.1))
+    assert moving.metrics["planted_sliding"]["frames"] == 0
 
 
 def test_time_mapping_to_source_frames():

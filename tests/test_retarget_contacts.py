@@ -29,6 +29,20 @@ def test_ground_map_known_answer():
     assert up.index.tolist() == g.index.tolist() and np.allclose(up.heights, g.heights + 1.0)
 
 
+def test_planted_anchors_near_the_frame_ground_and_slow():
+    # a body standing 3.6 cm above the floor (as BVH-driven bodies do): nothing snaps to the floor
+    z = np.array([0.036, 0.04, 0.07, 0.2])
+    assert ground_map(z, 0.036).anchor_index.tolist() == [0, 1]              # within 2 cm of the lowest
+    slow = ground_map(z, 0.036, speed=np.array([0.1, 0.5, 0.0, 0.0]))
+    assert slow.anchor_index.tolist() == [0]                                  # the 0.5 m/s point slides
+    ref = ContactSettings(anchor_height=-1.0, anchor_speed=float("inf"))
+    assert ground_map(z, 0.036, ref).anchor_index.tolist() == []             # the reference rule
+    # a point skimming the floor fast is not planted, even snapped
+    assert ground_map(np.array([0.001, 0.3]), 0.001, speed=np.array([1.4, 0.0])).anchor_index.tolist() == []
+    # in flight (every point above tau) nothing is planted
+    assert ground_map(np.array([0.15, 0.16]), 0.15).anchor_index.tolist() == []
+
+
 def _brute(points, seg, st: ContactSettings):
     adj = {tuple(sorted(p)) for p in ADJACENT}
     allowed = lambda a, b: seg[a] != seg[b] and tuple(sorted((seg[a], seg[b]))) not in adj

@@ -62,3 +62,19 @@ def test_anchor_tracker_keeps_targets_while_anchored():
     np.testing.assert_allclose(a2, [[6.0, 6.0, 0.01]])
     tr.reset()
     assert tr.anchors == {}
+
+
+def test_anchor_is_renewed_when_its_source_point_creeps_past_the_drift():
+    from umr_pin.retarget.ground import AnchorTracker
+
+    tr = AnchorTracker(drift=0.02)
+    robot = lambda x: np.array([[x, 0.0, 0.0]])
+    np.testing.assert_allclose(tr.update([0], robot(0.0), robot(1.0)), [[0.0, 0.0, 0.0]])
+    # the source creeps 1.5 cm: the anchor holds while the robot point is dragged along
+    np.testing.assert_allclose(tr.update([0], robot(0.01), robot(1.015)), [[0.0, 0.0, 0.0]])
+    # 2.5 cm from where the anchor was set: renewed at the robot's current position
+    np.testing.assert_allclose(tr.update([0], robot(0.02), robot(1.025)), [[0.02, 0.0, 0.0]])
+    # measured again from the renewal
+    np.testing.assert_allclose(tr.update([0], robot(0.03), robot(1.04)), [[0.02, 0.0, 0.0]])
+    # without source positions (or drift = inf) an anchor is never renewed
+    assert np.allclose(AnchorTracker(drift=0.02).update([0], robot(0.5)), [[0.5, 0.0, 0.0]])

@@ -122,7 +122,7 @@ def test_streaming_step_equals_the_unfiltered_run(scene):
     rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull)
     frames = np.arange(6)
     batch = rt.run(scene.motion, frames=frames, progress=False).qpos
-    rt.begin(scene.motion.template, scene.motion.faces)
+    rt.begin(scene.motion.template, scene.motion.faces, fps=scene.motion.fps)
     streamed = np.stack([rt.step(scene.mesh[k]) for k in frames])
     assert np.allclose(streamed, batch, atol=1e-12)
 

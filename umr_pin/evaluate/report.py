@@ -16,6 +16,8 @@ foot_sliding      horizontal speed of the feet's lowest points in contact (m/s) 
 contacts          source ground-contact recall / precision (with a source)            :mod:`.source_contacts`
 source_foot_      the source's own foot sliding by the same definition, speeds scaled :func:`scaled_sliding`
 sliding           to the robot (with a segmented source): the baseline of foot_sliding
+planted_sliding   robot foot sliding over the frames where the source foot is planted :mod:`.source_contacts`
+                  (in contact, < 5 cm/s scaled): the sliding the retargeting adds
 root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
 fidelity          bound-point position / normal errors and source self-contacts kept    :mod:`.fidelity`
                   (with a correspondence)
@@ -232,6 +234,7 @@ class RobotEvaluator:
     def _source_metrics(self, traj, qs, tracks, source, correspondence, series) -> dict:
         from umr_pin.evaluate.source_contacts import (
             contact_preservation,
+            planted_sliding,
             root_path_deviation,
             source_foot_tracks,
             source_frames,
@@ -246,8 +249,9 @@ class RobotEvaluator:
             src_tracks = source_foot_tracks(source, ids, traj.fps, s.contact_height, s.contact_vz)
             out["contacts"] = contact_preservation(src_tracks, tracks)
             out["source_foot_sliding"] = scaled_sliding(foot_sliding(src_tracks), scale)
+            out["planted_sliding"] = planted_sliding(src_tracks, tracks, scale)
         else:
-            out["contacts"] = out["source_foot_sliding"] = None
+            out["contacts"] = out["source_foot_sliding"] = out["planted_sliding"] = None
             log.info("source has no segment labels; ground-contact preservation skipped")
         out["root_path"] = _pop_series(root_path_deviation(qs[:, :3], source_pelvis(source, ids), scale),
                                        "root_path_deviation", series)
@@ -289,6 +293,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("acc_p95", ("smoothness", "acceleration", "p95"), "rad/s2"),
     ("jerk_p95", ("smoothness", "jerk", "p95"), "rad/s3"),
     ("slide_mean", ("foot_sliding", "mean"), "m/s"),
+    ("planted_slide_mean", ("planted_sliding", "mean"), "m/s"),
     ("contact_recall", ("contacts", "recall"), ""),
     ("self_contact_recall", ("fidelity", "self_contacts", "recall"), ""),
     ("root_dev_max", ("root_path", "max"), "m"),

@@ -10,6 +10,12 @@ exactly like the robot's (:func:`umr_pin.evaluate.feet.track_foot`: lowest mater
     recall    = |C_src and C_rob| / |C_src|      (source contacts the robot keeps)
     precision = |C_src and C_rob| / |C_rob|      (robot contacts the source has)
 
+Sliding where the source foot is planted: over the frames where a source foot is in contact and its
+lowest point moves slower than ``planted_speed`` (default 5 cm/s at the robot's size, ``s`` times the
+source speed), the horizontal speed of the robot foot's lowest point (m/s): mean, median, p95, max.
+The plain ``foot_sliding`` metric also counts what the source does itself (a swing foot skimming
+the floor, mocap feet that drift); this one is the sliding the retargeting adds.
+
 Root path deviation: with the robot root ``r_t`` and the source pelvis ``c_t`` (centroid of the
 ``hips`` segment, or of every vertex when unsegmented) scaled by ``s``, horizontal displacements
 from the start ``a_t = (r_t - r_0)_xy`` and ``b_t = s (c_t - c_0)_xy``, and the yaw ``theta`` that best
@@ -78,6 +84,28 @@ def contact_preservation(source_tracks: dict[str, FootTrack], robot_tracks: dict
         inter_all, src_all, rob_all = inter_all + inter, src_all + int(cs.sum()), rob_all + int(cr.sum())
     out["recall"] = inter_all / src_all if src_all else float("nan")
     out["precision"] = inter_all / rob_all if rob_all else float("nan")
+    return out
+
+
+#: Scaled source foot speed (m/s) under which a source foot in contact counts as planted.
+PLANTED_SPEED = 0.05
+
+
+def planted_sliding(source_tracks: dict[str, FootTrack], robot_tracks: dict[str, FootTrack], scale: float,
+                    planted_speed: float = PLANTED_SPEED) -> dict:
+    """Robot foot slide speed (m/s) over the frames where the source foot is planted (module docstring)."""
+    speeds, out = [], {"planted_speed": float(planted_speed), "feet": {}}
+    for side in ("left", "right"):
+        src = source_tracks[side]
+        planted = src.contact & (scale * src.slide_speed <= planted_speed)
+        v = robot_tracks[side].slide_speed[planted]
+        speeds.append(v)
+        out["feet"][side] = {"frames": int(planted.sum()), "mean": float(v.mean()) if v.size else float("nan")}
+    v = np.concatenate(speeds)
+    out.update(frames=int(v.size), mean=float(v.mean()) if v.size else float("nan"),
+               median=float(np.median(v)) if v.size else float("nan"),
+               p95=float(np.percentile(v, 95)) if v.size else float("nan"),
+               max=float(v.max()) if v.size else float("nan"))
     return out
 
 

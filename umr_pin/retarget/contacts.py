@@ -7,8 +7,18 @@ scaled source vertex z_min (a surface-based ground estimate; the reference takes
     active: h_tgt,i - z_f <= tau (at most ``max_ground``, lowest h_rel first, ties by index)
     strength s_i = clip((tau - h_rel,i) / tau, strength_floor, 1)
 
-Anchors (no-slip): the points whose target snapped to the floor, at most ``max_ground``, lowest h_rel
-first; their anchor positions are kept by :class:`umr_pin.retarget.ground.AnchorTracker`.
+Anchors (no-slip), at most ``max_ground``, lowest h_rel first, positions kept by
+:class:`umr_pin.retarget.ground.AnchorTracker`: the points that are *planted*,
+
+    (h_tgt,i = z_f  or  h_rel,i <= anchor_height)  and  h_tgt,i - z_f <= tau  and  v_i <= anchor_speed
+
+with v_i the horizontal speed of the scaled source point (m/s, from the previous solved frame; not
+tested on a pass's first frame).  An anchor holds the point at its horizontal position and at its
+target height h_tgt,i when it entered (z_f for the snapped points).  The reference anchors every point whose target snapped to the
+floor (``anchor_height < 0``, ``anchor_speed = inf``).  Why the change: BVH-driven bodies stand a few
+cm above the floor (cmu_131_01: the median frame's lowest point is 3.6 cm up), so no point ever
+snapped and nothing held the stance feet; and a swing foot that skims the floor (the built-in demo)
+was anchored while it moved at 1.4 m/s.
 
 Self-contact, over selected pairs (a, b) on different, non-adjacent segments
 (:data:`~umr_pin.sources.segments.ADJACENT`), with source distances d_ab:
@@ -41,8 +51,9 @@ class GroundMap:
         index: (G,) contact points, lowest h_rel first.
         heights: (G,) target heights, metres.
         strength: (G,) strengths in [strength_floor, 1].
-        anchor_index: (A,) anchored points (snapped to the floor), lowest first.
+        anchor_index: (A,) anchored (planted) points, lowest first.
         anchor_strength: (A,) their strengths.
+        anchor_heights: (A,) their target heights h_tgt (m; z_f for the points snapped to the floor).
     """
 
     index: np.ndarray
@@ -50,11 +61,15 @@ class GroundMap:
     strength: np.ndarray
     anchor_index: np.ndarray
     anchor_strength: np.ndarray
+    anchor_heights: np.ndarray
 
 
 def ground_map(z: np.ndarray, z_min: float, settings: ContactSettings | None = None,
-               z_floor: float = 0.0) -> GroundMap:
-    """Ground contact and anchor sets from the scaled source heights ``z`` (K,) of one frame."""
+               z_floor: float = 0.0, speed: np.ndarray | None = None) -> GroundMap:
+    """Ground contact and anchor sets from the scaled source heights ``z`` (K,) of one frame.
+
+    ``speed`` (K,): horizontal speed of the scaled source points (m/s); ``None`` skips that test.
+    """
     settings = settings or ContactSettings()
     z = np.asarray(z, dtype=float)
     h_rel = z - float(z_min)
@@ -63,8 +78,14 @@ def ground_map(z: np.ndarray, z_min: float, settings: ContactSettings | None = N
     s_all = np.clip((settings.tau - h_rel) / settings.tau, settings.strength_floor, 1.0)
     order = np.lexsort((np.arange(len(z)), h_rel))  # lowest first, ties by index
     contact = order[h[order] <= settings.tau][: settings.max_ground]
-    anchor = order[h[order] == 0.0][: settings.max_ground] if settings.anchors else np.zeros(0, np.int64)
-    return GroundMap(contact, h[contact] + z_floor, s_all[contact], anchor, s_all[anchor])
+    if settings.anchors:
+        planted = ((h == 0.0) | (h_rel <= settings.anchor_height)) & (h <= settings.tau)
+        if speed is not None:
+            planted &= np.asarray(speed, dtype=float) <= settings.anchor_speed
+        anchor = order[planted[order]][: settings.max_ground]
+    else:
+        anchor = np.zeros(0, np.int64)
+    return GroundMap(contact, h[contact] + z_floor, s_all[contact], anchor, s_all[anchor], h[anchor] + z_floor)
 
 
 @dataclass(frozen=True)

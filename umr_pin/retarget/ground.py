@@ -77,37 +77,55 @@ class AnchorTracker:
     """No-slip anchor targets over one pass (forward or backward): create a new tracker per pass.
 
     When point i enters the anchored set its anchor becomes the robot's current position of that
-    point (at the warm-start pose of the frame) with z set to ``z_floor``; it stays fixed while i
-    remains anchored and is forgotten when i leaves (the reference's rule).
+    point (at the warm-start pose of the frame) with z set to its target height (``z_floor`` when no
+    heights are given, the reference); it stays fixed while i
+    remains anchored and is forgotten when i leaves (the reference's rule).  With ``drift`` and the
+    source targets given, an anchor is also renewed (at the robot's current position) once the
+    source point has moved more than ``drift`` metres horizontally from where it was when the anchor
+    was set: a source foot that creeps (a shuffle, a pivot) is followed in steps of at most
+    ``drift`` instead of being left behind for as long as it stays slow.
 
     Attributes:
         z_floor: floor height, metres.
+        drift: horizontal source displacement (m) that renews an anchor; ``inf``: never (reference).
         anchors: point index -> (3,) anchor position, metres (the state).
+        sources: point index -> (2,) source xy when its anchor was set, metres.
     """
 
     z_floor: float = 0.0
+    drift: float = float("inf")
     anchors: dict[int, np.ndarray] = field(default_factory=dict)
+    sources: dict[int, np.ndarray] = field(default_factory=dict)
 
-    def update(self, active: np.ndarray, current: np.ndarray) -> np.ndarray:
+    def update(self, active: np.ndarray, current: np.ndarray, source: np.ndarray | None = None,
+               heights: np.ndarray | None = None) -> np.ndarray:
         """Anchors (K, 3) of the anchored points ``active`` (K,) this frame.
 
         ``current`` (K, 3) is the robot position of those points at the warm start (used only for
-        points entering the set).
+        points entering the set or renewed); ``source`` (K, 3) their source targets (for ``drift``);
+        ``heights`` (K,) the anchor z of points entering the set (default ``z_floor``).
         """
         active = np.asarray(active, dtype=np.int64).reshape(-1)
         current = np.asarray(current, dtype=float).reshape(len(active), 3)
+        src = None if source is None else np.asarray(source, dtype=float).reshape(len(active), 3)[:, :2]
         keep = set(active.tolist())
         for i in [i for i in self.anchors if i not in keep]:
             del self.anchors[i]
+            self.sources.pop(i, None)
         out = np.empty((len(active), 3))
         for k, i in enumerate(active.tolist()):
-            if i not in self.anchors:
+            renew = (src is not None and i in self.sources
+                     and float(np.linalg.norm(src[k] - self.sources[i])) > self.drift)
+            if i not in self.anchors or renew:
                 a = current[k].copy()
-                a[2] = self.z_floor
+                a[2] = self.z_floor if heights is None else float(heights[k])
                 self.anchors[i] = a
+                if src is not None:
+                    self.sources[i] = src[k].copy()
             out[k] = self.anchors[i]
         return out
 
     def reset(self) -> None:
         """Forget every anchor (start of a pass)."""
         self.anchors.clear()
+        self.sources.clear()

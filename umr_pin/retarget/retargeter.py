@@ -98,9 +98,12 @@ class _PassState:
 
     def __init__(self, rt: Retargeter) -> None:
         self.solver = FrameSolver(rt.model, rt.limits, rt.settings.solver)
-        self.anchors = AnchorTracker(z_floor=rt.settings.constraints.z_floor)
+        self.anchors = AnchorTracker(z_floor=rt.settings.constraints.z_floor,
+                                     drift=rt.settings.contacts.anchor_drift)
         self.q_prev: np.ndarray | None = None
         self.q_prev2: np.ndarray | None = None
+        self.prev_targets: np.ndarray | None = None      # (K, 3) point targets of the last solved frame
+        self.prev_time: float | None = None              # its time (s)
 
 
 #: At most this many hull vertices per link join the floor-clearance points.
@@ -284,8 +287,10 @@ class Retargeter:
         return q
 
     # ------------------------------------------------------------------------------------ frames
-    def _frame(self, state: _PassState, tg: FrameTargets, t: int, frame_id: int | None = None) -> FrameResult:
-        """Solve one frame (index ``t`` inside the chunk targets ``tg``; ``frame_id``: motion frame, for the scene)."""
+    def _frame(self, state: _PassState, tg: FrameTargets, t: int, frame_id: int | None = None,
+               time_s: float | None = None) -> FrameResult:
+        """Solve one frame (index ``t`` inside the chunk targets ``tg``; ``frame_id``: motion frame, for the
+        scene; ``time_s``: its time in seconds, for the source point speeds of the anchors)."""
         st, pts = self.settings, self.points
         c = st.contacts
         target_p, target_n = tg.points[t], tg.normals[t]
@@ -300,12 +305,18 @@ class Retargeter:
         if len(self._idx_n):
             blocks.append(NormalTracking(pts, self._idx_n, target_n[self._idx_n],
                                          self.selection.normal_cost[self._idx_n]))
-        gm = ground_map(target_p[:, 2], float(tg.lowest[t]), c, st.constraints.z_floor)
+        speed = None
+        if state.prev_targets is not None and time_s is not None and time_s != state.prev_time:
+            dt = abs(time_s - state.prev_time)
+            speed = np.linalg.norm(target_p[:, :2] - state.prev_targets[:, :2], axis=1) / dt
+        state.prev_targets, state.prev_time = target_p, time_s
+        gm = ground_map(target_p[:, 2], float(tg.lowest[t]), c, st.constraints.z_floor, speed)
         if len(gm.index) and c.ground_cost > 0:
             blocks.append(GroundContact(pts, gm.index, gm.heights, gm.strength ** 2, c.ground_cost))
         if c.anchors and not first:
             kin0 = state.solver.kinematics(q_init, pts)
-            anchor = state.anchors.update(gm.anchor_index, kin0.positions[gm.anchor_index])
+            anchor = state.anchors.update(gm.anchor_index, kin0.positions[gm.anchor_index],
+                                          target_p[gm.anchor_index], gm.anchor_heights)
             if len(gm.anchor_index) and c.anchor_cost > 0:
                 blocks.append(GroundAnchors(pts, gm.anchor_index, anchor, gm.anchor_strength ** 2, c.anchor_cost))
         if self.mapper.enabled and c.self_cost > 0:
@@ -332,7 +343,8 @@ class Retargeter:
         res = state.solver.solve(q_init, blocks, constraints, points=pts, first=first)
         if first and c.anchors:  # seed the anchors at the solved pose, not at the rough start
             kin = state.solver.kinematics(res.q, pts)
-            state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index])
+            state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index], target_p[gm.anchor_index],
+                                 gm.anchor_heights)
         state.q_prev2, state.q_prev = state.q_prev, res.q
         return res
 
@@ -353,6 +365,7 @@ class Retargeter:
         Q = np.empty((T, self.model.nq))
         cost, flags, iters = np.empty(T), np.zeros(T, dtype=np.int64), np.zeros(T, dtype=np.int64)
         state = _PassState(self)
+        fps = float(motion.fps)
         valid = None if getattr(motion, "valid", None) is None else np.asarray(motion.valid, dtype=bool)
         cs = self.settings.targets.chunk_size
         t0, done = time.perf_counter(), 0
@@ -363,7 +376,7 @@ class Retargeter:
                 if valid is not None and not valid[ids[row]]:
                     r = self._hold(state)  # the source marks the frame invalid
                 else:
-                    r = self._frame(state, tg, k, int(ids[row]))
+                    r = self._frame(state, tg, k, int(ids[row]), int(ids[row]) / fps)
                 Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
             done += len(rows)
             if progress:
@@ -464,12 +477,15 @@ class Retargeter:
             frame_cost=np.asarray(cost, dtype=float), frame_flags=np.asarray(flags, dtype=np.int64), extras=extras)
 
     # -------------------------------------------------------------------------------- streaming
-    def begin(self, template: np.ndarray, faces: np.ndarray) -> None:
-        """Start a real-time stream on a source with ``template`` (V, 3) and ``faces`` (F, 3)."""
+    def begin(self, template: np.ndarray, faces: np.ndarray, fps: float | None = None) -> None:
+        """Start a real-time stream on a source with ``template`` (V, 3) and ``faces`` (F, 3).
+
+        ``fps``: the stream's frame rate, for the speed test of the anchors (``None`` skips it).
+        """
         t = self.settings.targets
         tmap = TargetMap.from_correspondence(self.corr, faces, template, self.selection.index,
                                              t.normal_mode, t.scale_about)
-        self._stream = (tmap, _PassState(self))
+        self._stream = (tmap, _PassState(self), None if fps is None else float(fps), [0])
 
     def step(self, frame_vertices: np.ndarray) -> np.ndarray:
         """Solve the next streamed frame (posed vertices (V, 3)) sequentially; returns q (nq,).
@@ -478,6 +494,8 @@ class Retargeter:
         """
         if self._stream is None:
             raise InputError("Retargeter.step: call begin(template, faces) before streaming frames")
-        tmap, state = self._stream
+        tmap, state, fps, count = self._stream
         tg = tmap.chunk(np.asarray(frame_vertices, dtype=float)[None])
-        return self._frame(state, tg, 0).q.copy()
+        time_s = None if fps is None else count[0] / fps
+        count[0] += 1
+        return self._frame(state, tg, 0, time_s=time_s).q.copy()

@@ -109,6 +109,18 @@ class ContactSettings:
             the evaluator's foot sliding on the G1 demo is mean 0.204 m/s, median 0.021 (reference
             settings: 0.283, median 0.091); swing lift is unchanged (anchors release when the
             source point lifts).
+        anchor_height: a point within this height (m) of the frame's lowest source point is
+            planted when it is also slow (:mod:`umr_pin.retarget.contacts`); < 0 restores the
+            reference rule (only points snapped to the floor).  Measured (G1, robot foot sliding
+            over the frames where the source foot is planted, evaluator ``planted_sliding``):
+            cmu_131_01 0.169 -> 0.053 m/s mean, the demo 0.020 -> 0.012 m/s (reference settings:
+            0.079).  ``anchor_speed`` 0.1 / 0.15 / 0.3 gave the same on both clips; 0.3 pinned the
+            slowly sliding feet of the known-answer test clip (2.4 cm point error, 0.36 mm at 0.1).
+        anchor_speed: planted points move slower than this (m/s, scaled source, horizontal);
+            ``inf`` disables the test (reference).
+        anchor_drift: an anchor is renewed once its source point has moved this far (m,
+            horizontal) since the anchor was set (:class:`~umr_pin.retarget.ground.AnchorTracker`);
+            ``inf``: never (reference).
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
@@ -123,6 +135,9 @@ class ContactSettings:
     ground_cost: float = 100.0
     anchors: bool = True
     anchor_cost: float = 800.0
+    anchor_height: float = 0.02
+    anchor_speed: float = 0.1
+    anchor_drift: float = 0.02
     self_contact: bool = True
     self_topk: int = 256
     self_rank_min: float = 0.1
@@ -130,6 +145,9 @@ class ContactSettings:
     touch_eps: float = 0.01
 
     def __post_init__(self) -> None:
+        for name in ("anchor_speed", "anchor_drift"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"contacts.{name} must be > 0, got {getattr(self, name)}")
         for name in ("tau", "ground_cost", "anchor_cost", "self_cost"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"contacts.{name} must be >= 0, got {getattr(self, name)}")
