@@ -22,6 +22,10 @@ hull corners) + floor collision + self-collision on, 1.9 Gauss-Newton iterations
         total, mostly the loaded robot meshes and body model): a 10-minute clip stays well
         under 2 GB.
 
+2026-12-17 (quiet machine): the run now poses only the vertices its targets read (the selected,
+pelvis and hip triangles and the body's hull vertices, ~4,000 of 13,718): source posing 0.35 ms per
+frame (2840 frames/s, was 1.16 ms on the whole mesh), sequential 81-95 frames/s.
+
 The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
 work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
@@ -333,9 +337,14 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     sp = _Split()
     passes = 2 if mode == "bidirectional" else 1
     T = motion.n_frames
+    # the source posing the run does: the vertices its targets read (Retargeter.run restricts the map)
+    vids = None
+    if motion.lowest_candidates is not None:
+        _, vids = rt.target_map(motion).restricted(motion.lowest_candidates())
+    cs = settings.targets.chunk_size
     t_src = time.perf_counter()
-    for _ in motion.chunks(chunk_size=settings.targets.chunk_size):
-        pass
+    for s in range(0, T, cs):
+        motion.vertices(np.arange(s, min(s + cs, T)), vids)
     t_src = time.perf_counter() - t_src
     # headline: best of 2 plain runs (no timers)
     wall = np.inf
@@ -377,8 +386,11 @@ def bench_targets(chunk: int = 128, corr=None) -> dict[str, float]:
     motion = demo_motion()
     corr = nearest_correspondence(robot, motion) if corr is None else corr
     sel = select_points(corr)
-    V = motion.vertices(np.arange(motion.n_frames))
     tm = TargetMap.from_correspondence(corr, motion.faces, motion.template, sel.index)
+    vids = None
+    if motion.lowest_candidates is not None:   # as Retargeter.run: only the vertices the targets read
+        tm, vids = tm.restricted(motion.lowest_candidates())
+    V = motion.vertices(np.arange(motion.n_frames), vids)
     best = np.inf
     for _ in range(3):
         tm.reset_centre()

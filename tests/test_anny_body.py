@@ -143,6 +143,14 @@ def test_surface_motion_chunked_equals_whole(body, rng):
     np.testing.assert_allclose(whole, body.pose_local(L, root), atol=1e-12)
     assert motion.provenance["body_model"] == "anny" and motion.segments is not None
     np.testing.assert_allclose(motion.joints([2])[0], body.joint_positions(L[2:3], root[2:3])[0])
+    # posing a vertex subset (what Stage II reads) equals indexing the whole mesh, also on a frame view
+    vids = np.sort(rng.choice(len(body.template), 500, replace=False))
+    np.testing.assert_allclose(motion.vertices([1, 4], vids), whole[[1, 4]][:, vids], atol=1e-12)
+    view = motion.with_frames([4, 1])
+    np.testing.assert_allclose(view.vertices([0], vids), whole[[4]][:, vids], atol=1e-12)
+    assert np.array_equal(motion.lowest_candidates(), body.hull_vertex_ids())
+    with pytest.raises(IndexError):
+        motion.vertices([0], [len(body.template)])
 
 
 def test_bad_phenotype_and_bone_names_raise():

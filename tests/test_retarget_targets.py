@@ -117,6 +117,24 @@ def test_chunks_agree_with_one_pass_and_heading(rng):
     assert np.allclose(fit.left, expect, atol=1e-9)
 
 
+@pytest.mark.parametrize("segmented", [True, False])
+def test_restricted_map_on_its_vertices_equals_the_whole_map(rng, segmented):
+    v, f = _body()
+    corr = _corr(v, f, rng, segmented=segmented)
+    idx = np.arange(0, 60, 2)
+    yaws = np.linspace(0.0, 1.5, 4)
+    V = np.stack([v @ _rot(y, 0.2).T for y in yaws])
+    V[:, :, 0] += 0.3
+    whole = TargetMap.from_correspondence(corr, f, v, idx)
+    lowest_ids = np.flatnonzero(v[:, 2] < 0.3)  # the low part holds every frame's lowest vertex here
+    sub, ids = whole.restricted(lowest_ids)
+    assert len(ids) < len(v) and np.all(np.diff(ids) > 0)
+    a, b = whole.chunk(V), sub.chunk(V[:, ids])
+    for name in ("points", "normals", "lowest", "pelvis", "left"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-12, err_msg=name)
+    assert np.allclose(sub.centre, whole.centre)
+
+
 def test_wrong_template_is_refused(rng):
     v, f = _body()
     corr = _corr(v, f, rng)

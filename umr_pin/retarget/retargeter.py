@@ -359,7 +359,8 @@ class Retargeter:
             state.q_prev2, state.q_prev = state.q_prev, q
         return FrameResult(q, 0.0, FLAG_FALLBACK, 0, 0)
 
-    def _pass(self, motion, tmap: TargetMap, ids: np.ndarray, reverse: bool, progress: bool) -> PassResult:
+    def _pass(self, motion, tmap: TargetMap, ids: np.ndarray, reverse: bool, progress: bool,
+              vertex_ids: np.ndarray | None = None) -> PassResult:
         T = len(ids)
         order = np.arange(T)[::-1] if reverse else np.arange(T)
         Q = np.empty((T, self.model.nq))
@@ -371,7 +372,7 @@ class Retargeter:
         t0, done = time.perf_counter(), 0
         for s in range(0, T, cs):
             rows = order[s:s + cs]
-            tg = tmap.chunk(motion.vertices(ids[rows]))
+            tg = tmap.chunk(motion.vertices(ids[rows], vertex_ids))
             for k, row in enumerate(rows.tolist()):
                 if valid is not None and not valid[ids[row]]:
                     r = self._hold(state)  # the source marks the frame invalid
@@ -434,8 +435,11 @@ class Retargeter:
         ids = np.arange(motion.n_frames) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
         if len(ids) == 0:
             raise InputError("Retargeter.run: frames is empty; expected at least one frame id")
-        tmap = self.target_map(motion)
-        tmap.set_centre(motion.vertices(ids[:1])[0])
+        tmap, vids = self.target_map(motion), None
+        if getattr(motion, "lowest_candidates", None) is not None:
+            # pose only the vertices the targets read (Anny: about 4,000 of 13,718)
+            tmap, vids = tmap.restricted(motion.lowest_candidates())
+        tmap.set_centre(motion.vertices(ids[:1], vids)[0])
         st = self.settings
         if self.scene is not None:
             from umr_pin.retarget.environment import EnvironmentSettings, SceneTerms
@@ -446,10 +450,10 @@ class Retargeter:
                 self.collision_set = CollisionSet(self.robot)
             self._scene_terms = SceneTerms(self.scene, float(self.corr.scale), tmap.centre, self.collision_set,
                                            self.points, self.environment or EnvironmentSettings())
-        fwd = self._pass(motion, tmap, ids, False, progress)
+        fwd = self._pass(motion, tmap, ids, False, progress, vids)
         extras: dict[str, np.ndarray] = {"iterations": fwd.iterations}
         if st.mode == "bidirectional":
-            bwd = self._pass(motion, tmap, ids, True, progress)
+            bwd = self._pass(motion, tmap, ids, True, progress, vids)
             dp = merge_bidirectional(self.model, fwd.qpos, bwd.qpos, fwd.cost, bwd.cost, st.dp)
             Q = dp.qpos
             cost = np.where(dp.choice == 0, fwd.cost, bwd.cost)

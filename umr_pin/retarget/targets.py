@@ -26,6 +26,7 @@ posed vertices (T_c, V, 3), so a clip is never held whole.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,6 +129,23 @@ class TargetMap:
         return cls(corners, bary, np.asarray(corr.robot_normals, dtype=float)[index],
                    triangle_frames(t[:, 0], t[:, 1], t[:, 2]), float(corr.scale), normal_mode,
                    pc, pb, lc, lb, rc, rb, template, scale_about)
+
+    def restricted(self, lowest_candidates: np.ndarray) -> tuple[TargetMap, np.ndarray]:
+        """This map reading only the vertices it needs: ``(map, vertex_ids)``.
+
+        ``vertex_ids`` (n,) sorted = every corner of the selected, pelvis and hip triangles plus
+        ``lowest_candidates`` (vertices among which the lowest posed vertex lies); the returned map's
+        :meth:`chunk` takes posed vertices (T, n, 3) of those ids and gives the same targets as this
+        map on the whole mesh (``lowest`` over the candidates and corners).
+        """
+        groups = (self.corners, self.pelvis_corners, self.left_corners, self.right_corners)
+        ids = np.unique(np.concatenate([np.asarray(g, dtype=np.int64).ravel() for g in groups]
+                                       + [np.asarray(lowest_candidates, dtype=np.int64).ravel()]))
+        remap = lambda c: np.searchsorted(ids, np.asarray(c, dtype=np.int64)).reshape(np.shape(c))
+        sub = dataclasses.replace(self, corners=remap(self.corners), pelvis_corners=remap(self.pelvis_corners),
+                                  left_corners=remap(self.left_corners), right_corners=remap(self.right_corners),
+                                  template=self.template[ids], _centre=[self.centre])
+        return sub, ids
 
     # --------------------------------------------------------------------------------- transport
     @staticmethod

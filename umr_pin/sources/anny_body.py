@@ -32,6 +32,7 @@ Local rotations (``pose_local``)
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import logging
@@ -419,6 +420,11 @@ class AnnyBody:
         """Posed vertices (T, V, 3) from local rotations (T, B, 3, 3) and root translations (T, 3)."""
         return self.pose(self.forward_kinematics(local_rotations, root_translation), vertex_ids)
 
+    @functools.cached_property
+    def hull_ids(self) -> np.ndarray:
+        """:meth:`hull_vertex_ids`, computed once per body (about 0.2 s)."""
+        return self.hull_vertex_ids()
+
     def hull_vertex_ids(self) -> np.ndarray:
         """Indices of the vertices on the convex hull of each bone's region (vertices grouped by their
         strongest bone, bind pose): about a fifth of the mesh.  A rigidly moving region's lowest point
@@ -511,12 +517,16 @@ def lazy_anny_surface_motion(body: AnnyBody, drive: DriveFn, n_frames: int, fps:
     def pose_fn(ids: np.ndarray) -> np.ndarray:
         return body.pose_local(*drive(ids))
 
+    def subset_pose_fn(ids: np.ndarray, vertex_ids: np.ndarray) -> np.ndarray:
+        return body.pose_local(*drive(ids), vertex_ids)
+
     def joints_fn(ids: np.ndarray) -> np.ndarray:
         return body.joint_positions(*drive(ids))
 
     return SurfaceMotion(template=body.template, faces=body.faces, segments=body.segment_labels(),
                          fps=float(fps), n_frames=int(n_frames), pose_fn=pose_fn, provenance=prov,
-                         joints_fn=joints_fn, joint_names=body.bone_names)
+                         joints_fn=joints_fn, joint_names=body.bone_names, subset_pose_fn=subset_pose_fn,
+                         lowest_candidates=lambda: body.hull_ids)
 
 
 __all__ = ["BONE_SEGMENTS", "DEFAULT_PHENOTYPE", "PHENOTYPE_KEYS", "RIG", "AnnyBody", "anny_surface_motion",

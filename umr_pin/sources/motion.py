@@ -19,6 +19,9 @@ from umr_pin.errors import InputError
 
 #: ``pose_fn(frame_ids) -> (len(frame_ids), V, 3) float`` metres, world frame.
 PoseFn = Callable[[np.ndarray], np.ndarray]
+#: ``subset_pose_fn(frame_ids, vertex_ids) -> (len(frame_ids), len(vertex_ids), 3)``: the same vertices
+#: as ``pose_fn(frame_ids)[:, vertex_ids]``, computed for those vertices only.
+SubsetPoseFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -37,6 +40,11 @@ class SurfaceMotion:
         joints_fn: optional callable returning (len(ids), J, 3) skeleton joint positions (diagnostics).
         joint_names: names of the joints of ``joints_fn``.
         valid: optional (n_frames,) bool mask of frames the source marks as valid.
+        subset_pose_fn: optional :data:`SubsetPoseFn` (skinned bodies pose a few vertices for a
+            fraction of the cost); without it :meth:`vertices` poses everything and indexes.
+        lowest_candidates: optional zero-argument callable giving vertex ids among which the lowest
+            posed vertex of every frame lies (to within a few millimetres), so the frame's lowest
+            point can be found from a subset; ``None``: every vertex.
     """
 
     template: np.ndarray
@@ -49,6 +57,8 @@ class SurfaceMotion:
     joints_fn: PoseFn | None = field(default=None, repr=False)
     joint_names: tuple[str, ...] = ()
     valid: np.ndarray | None = None
+    subset_pose_fn: SubsetPoseFn | None = field(default=None, repr=False)
+    lowest_candidates: Callable[[], np.ndarray] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         name = self.provenance.get("path", "surface motion")
@@ -78,11 +88,23 @@ class SurfaceMotion:
         """Length of the clip in seconds."""
         return self.n_frames / self.fps
 
-    def vertices(self, frame_ids: Sequence[int] | np.ndarray) -> np.ndarray:
-        """Posed vertices (len(frame_ids), V, 3) for the given frames (metres, world frame)."""
+    def vertices(self, frame_ids: Sequence[int] | np.ndarray,
+                 vertex_ids: np.ndarray | None = None) -> np.ndarray:
+        """Posed vertices (len(frame_ids), V, 3) for the given frames (metres, world frame); with
+        ``vertex_ids`` (n,) only those, (len(frame_ids), n, 3)."""
         ids = np.asarray(frame_ids, dtype=np.int64).reshape(-1)
         if ids.size and (ids.min() < 0 or ids.max() >= self.n_frames):
             raise IndexError(f"frame ids must lie in 0..{self.n_frames - 1}")
+        if vertex_ids is not None:
+            vids = np.asarray(vertex_ids, dtype=np.int64).reshape(-1)
+            if vids.size and (vids.min() < 0 or vids.max() >= self.n_vertices):
+                raise IndexError(f"vertex ids must lie in 0..{self.n_vertices - 1}")
+            if self.subset_pose_fn is None:
+                return self.vertices(ids)[:, vids]
+            out = np.asarray(self.subset_pose_fn(ids, vids))
+            if out.shape != (len(ids), len(vids), 3):
+                raise ValueError(f"subset_pose_fn returned {out.shape}, expected {(len(ids), len(vids), 3)}")
+            return out
         out = np.asarray(self.pose_fn(ids))
         if out.shape != (len(ids), self.n_vertices, 3):
             raise ValueError(f"pose_fn returned {out.shape}, expected {(len(ids), self.n_vertices, 3)}")
@@ -105,7 +127,7 @@ class SurfaceMotion:
     def with_frames(self, frame_ids: Sequence[int] | np.ndarray, fps: float | None = None) -> "SurfaceMotion":
         """A view of this motion restricted to (or resampled at) ``frame_ids``; nothing is computed."""
         ids = np.asarray(frame_ids, dtype=np.int64)
-        base_pose, base_joints = self.pose_fn, self.joints_fn
+        base_pose, base_joints, base_subset = self.pose_fn, self.joints_fn, self.subset_pose_fn
         return SurfaceMotion(
             template=self.template, faces=self.faces, segments=self.segments,
             fps=self.fps if fps is None else fps, n_frames=len(ids),
@@ -114,4 +136,6 @@ class SurfaceMotion:
             joints_fn=None if base_joints is None else (lambda sub: base_joints(ids[sub])),
             joint_names=self.joint_names,
             valid=None if self.valid is None else np.asarray(self.valid)[ids],
+            subset_pose_fn=None if base_subset is None else (lambda sub, vids: base_subset(ids[sub], vids)),
+            lowest_candidates=self.lowest_candidates,
         )
