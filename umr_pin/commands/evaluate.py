@@ -3,7 +3,8 @@
 Any supported file works (umr-pin results, UMR npz, GMR pkl, holosoma npz, CSV, ProtoMotions npz).
 Metrics: floor penetration (exact lowest vertex), self-penetration (convex hulls, coal), joint-limit
 violations, joint velocity / acceleration / jerk, foot sliding; with ``--source`` also ground-contact
-preservation and root path deviation.
+preservation, the source's own foot sliding at the robot's size, the robot's foot sliding where the
+source foot is planted (the sliding the retargeting adds), and root path deviation.
 
 Examples::
 

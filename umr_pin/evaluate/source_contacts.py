@@ -1,4 +1,5 @@
-"""Measures against the source motion: ground-contact preservation and root path deviation.
+"""Measures against the source motion: ground-contact preservation, sliding where the source foot is
+planted, and root path deviation.
 
 Robot frame t shows source frame ``frame_ids[t]`` when the trajectory stores them, else the source
 frame nearest in time, ``round(t * fps_src / fps_robot)``.
