@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -51,11 +53,12 @@ def test_retarget_scene_options(small_g1_correspondence, feet_box, tmp_path):
     rows = np.tile([60.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0], (n_frames, 1))
     np.savetxt(poses, rows, delimiter=",", header="px,py,pz,qx,qy,qz,qw")
     q_far = _retarget(corr, tmp_path / "far.npz", "--scene", far, "--object", far, "--object-poses", str(poses))
-    np.testing.assert_allclose(q_far, free, atol=1e-9)
+    # (two solves agree to ~1e-4 rad, not bit for bit: docs/architecture.md, "Non-determinism")
+    np.testing.assert_allclose(q_far, free, atol=5e-4)
     # a box around the feet changes the result
     near = _box(tmp_path / "near.obj", lo, hi)
     q_near = _retarget(corr, tmp_path / "near.npz", "--scene", near)
-    assert np.abs(q_near - free).max() > 1e-3
+    assert np.abs(q_near - free).max() > 1e-2
 
 
 def test_scene_up_y_reads_a_y_up_file_into_the_z_up_scene(tmp_path):
@@ -102,5 +105,9 @@ def test_demo_interaction_writes_its_files(small_g1_correspondence, tmp_path):
     res = RetargetResult.load(tmp_path / "step_box_g1.npz")
     assert res.qpos.shape == (5, robot.nq)
     assert res.source_path == interaction_demo("step_box").motion.provenance["path"]  # the step_box clip, not the demo
+    metrics = json.loads((tmp_path / "step_box_g1_metrics.json").read_text())
+    box = metrics["scene_penetration"]["objects"]["box"]
+    assert 0.0 <= box["max_depth"] <= 5e-3 and 0 <= box["worst_frame"] < 5
+    assert np.asarray(res.extras["scene_centre"]).shape == (3,)
     with pytest.raises(SystemExit):
         main(["demo", "--interaction", "jump_box"])

@@ -116,6 +116,18 @@ def test_step_box_never_enters_the_box(robot_id, step_runs, demos):
         assert pen_free.max() > 0.02
 
 
+def test_projection_lifts_a_foot_out_of_the_box(step_runs, demos):
+    rt, res, ids = step_runs("g1")
+    mask, height = demos["step_box"].stance["Left"]
+    t = int(np.flatnonzero((mask & (height > 0))[ids])[0])  # left foot on the box
+    q = res.qpos[t].copy()
+    q[2] -= 0.02                                              # sink the robot 2 cm into it
+    assert rt.violations(q, int(ids[t])) > 0.01
+    assert rt.violations(q) < rt.violations(q, int(ids[t]))  # without the frame id the box is not checked
+    fixed, mask_t = rt.project(q[None], ids[t:t + 1])
+    assert mask_t[0] and rt.violations(fixed[0], int(ids[t])) <= 2e-3
+
+
 @pytest.mark.parametrize("robot_id", ROBOTS)
 def test_step_box_left_foot_stands_on_the_box(robot_id, step_runs, demos):
     rt, res, ids = step_runs(robot_id)

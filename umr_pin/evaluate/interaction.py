@@ -18,6 +18,10 @@ frame, x_i(t) = R_k(t)^T (p_i(t) - o_k(t)), should move rigidly with the object;
     e_trans(t) = |translation|  (metres, of the points' centroid),   e_rot(t) = rotation angle (rad).
 
 For a firm grasp both are 0 over the holding interval.
+
+:func:`scene_report` is what ``umr-pin demo --interaction`` adds to its metrics: the scene placed as
+Stage II placed it (scaled by the result's ``scale`` about its ``extras/scene_centre``) and the
+penetration of each object.
 """
 
 from __future__ import annotations
@@ -150,3 +154,32 @@ def held_pose_error(obj, points: np.ndarray, frame_ids: np.ndarray | None = None
 
 __all__ = ["CONTACT_TOL", "ContactPreservation", "contact_preservation", "held_pose_error", "object_distances",
            "scene_penetration"]
+
+
+def scene_report(robot, result, scene, tol: float = 0.005) -> dict:
+    """Penetration of the robot into each object of ``scene`` over a :class:`~umr_pin.io.result.RetargetResult`.
+
+    Returns ``{"objects": {name: {"max_depth", "mean_depth", "frame_share", "worst_frame"}},
+    "max_depth", "tolerance"}`` (metres; ``frame_share``: frames deeper than ``tol``).
+
+    Raises:
+        InputError: the result does not say where Stage II placed the scene (no ``scene_centre``
+            extra: it was solved without the scene, or resampled).
+    """
+    from umr_pin.robot.collision import CollisionSet
+    from umr_pin.scene.decompose import with_convex_parts
+    from umr_pin.scene.geometry import SceneGeometry
+
+    centre = dict(result.extras).get("scene_centre")
+    if centre is None:
+        raise InputError("scene_report: the result has no extras/scene_centre; expected a result retargeted "
+                         "with this scene and not resampled")
+    placed = with_convex_parts(scene).scaled(float(result.scale), np.asarray(centre, dtype=float))
+    pen = scene_penetration(robot.model, np.asarray(result.qpos), CollisionSet(robot), SceneGeometry.build(placed),
+                            np.asarray(result.frame_ids))
+    objects = {}
+    for k, o in enumerate(scene.objects):
+        d = pen[:, k]
+        objects[o.name] = {"max_depth": float(d.max()), "mean_depth": float(d.mean()),
+                           "frame_share": float((d > tol).mean()), "worst_frame": int(d.argmax())}
+    return {"objects": objects, "max_depth": float(pen.max()) if pen.size else 0.0, "tolerance": float(tol)}

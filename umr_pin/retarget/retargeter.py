@@ -387,11 +387,16 @@ class Retargeter:
         return PassResult(Q, cost, flags, iters)
 
     # --------------------------------------------------------------------------- post-processing
-    def violations(self, q: np.ndarray) -> float:
-        """Largest hard-row violation (m) at ``q``: floor (points, objects) and self-collision."""
+    def violations(self, q: np.ndarray, frame_id: int | None = None) -> float:
+        """Largest hard-row violation (m) at ``q``: floor (points, objects), self-collision, and with a
+        scene and its ``frame_id`` the scene penetration rows."""
         cst = self.settings.constraints
         worst = 0.0
         data = self._vdata
+        for blk in self._scene_constraints(frame_id):
+            d = blk.distances(self.model, data, q, threshold=blk.margin)
+            if len(d.phi):
+                worst = max(worst, blk.margin - float(d.phi.min()))
         if cst.floor_points:
             pin.forwardKinematics(self.model, data, q)
             z = self.floor_points.positions(data)[:, 2]
@@ -408,18 +413,30 @@ class Retargeter:
                     worst = max(worst, cst.self_margin - float(sd.phi.min()))
         return worst
 
-    def project(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Re-solve the frames of ``qpos`` (T, nq) that violate the hard rows; returns (qpos, mask)."""
+    def _scene_constraints(self, frame_id: int | None) -> list:
+        """The scene's hard rows at ``frame_id`` (empty without a scene or a frame id)."""
+        if self._scene_terms is None or frame_id is None:
+            return []
+        return self._scene_terms.constraints(int(frame_id))
+
+    def project(self, qpos: np.ndarray, frame_ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Re-solve the frames of ``qpos`` (T, nq) that violate the hard rows; returns (qpos, mask).
+
+        ``frame_ids`` (T,): the source frame of each row, so that a scene's rows are checked and
+        kept too (the filter can push a foot into a box as well as through the floor).
+        """
         pp = self.settings.postprocess
         out = np.array(qpos, dtype=float, copy=True)
         mask = np.zeros(len(out), dtype=bool)
         solver = FrameSolver(self.model, self.limits, self.settings.solver)
         for t in range(len(out)):
-            if self.violations(out[t]) <= pp.project_tol:
+            fid = None if frame_ids is None else int(frame_ids[t])
+            if self.violations(out[t], fid) <= pp.project_tol:
                 continue
             mask[t] = True
             keep = VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)
-            res = solver.solve(out[t], [keep], self.constraints, points=self.points, iters=pp.project_iters)
+            rows = list(self.constraints) + self._scene_constraints(fid)
+            res = solver.solve(out[t], [keep], rows, points=self.points, iters=pp.project_iters)
             out[t] = res.q
         if mask.any():
             log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
@@ -450,8 +467,9 @@ class Retargeter:
                 self.collision_set = CollisionSet(self.robot)
             self._scene_terms = SceneTerms(self.scene, float(self.corr.scale), tmap.centre, self.collision_set,
                                            self.points, self.environment or EnvironmentSettings())
+        scene_extras = {} if self.scene is None else {"scene_centre": np.asarray(tmap.centre, dtype=float)}
         fwd = self._pass(motion, tmap, ids, False, progress, vids)
-        extras: dict[str, np.ndarray] = {"iterations": fwd.iterations}
+        extras: dict[str, np.ndarray] = {"iterations": fwd.iterations, **scene_extras}
         if st.mode == "bidirectional":
             bwd = self._pass(motion, tmap, ids, True, progress, vids)
             dp = merge_bidirectional(self.model, fwd.qpos, bwd.qpos, fwd.cost, bwd.cost, st.dp)
@@ -467,7 +485,7 @@ class Retargeter:
         if st.postprocess.filter and len(Q) > 3:
             Q = filter_trajectory(self.model, Q, st.filter, self.limits)
         if st.postprocess.project:
-            Q, projected = self.project(Q)
+            Q, projected = self.project(Q, ids)
             extras["projected"] = projected
         Q = self.limits.clamp(self.model, Q)
         prov = getattr(motion, "provenance", {}) or {}
