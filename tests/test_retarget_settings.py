@@ -7,7 +7,7 @@ import json
 import pytest
 
 from umr_pin.errors import ConfigError
-from umr_pin.retarget.settings import RetargetSettings
+from umr_pin.retarget.settings import ContactSettings, RetargetSettings
 
 
 def test_toml_round_trip(tmp_path):
@@ -42,3 +42,16 @@ def test_bad_settings_are_config_errors(tmp_path, text, word):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         RetargetSettings.from_toml(tmp_path / "none.toml")
+
+
+def test_to_toml_round_trips_and_docs_settings_lists_the_defaults(tmp_path):
+    from pathlib import Path
+
+    st = RetargetSettings(mode="bidirectional", contacts=ContactSettings(anchor_speed=float("inf"), anchor_cost=7.0))
+    p = tmp_path / "s.toml"
+    p.write_text(st.to_toml())
+    assert RetargetSettings.from_toml(p) == st
+    doc = Path(__file__).resolve().parents[1] / "docs" / "settings.toml"
+    body = "\n".join(line for line in doc.read_text().splitlines() if not line.startswith("# ") or " = " in line)
+    assert body.strip() == RetargetSettings().to_toml().strip(), "regenerate docs/settings.toml (see its header)"
+    assert RetargetSettings.from_toml(doc) == RetargetSettings()

@@ -53,7 +53,8 @@ def add_solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default=None, choices=("sequential", "bidirectional"),
                    help="warm-start mode (default: the config's, else sequential)")
     p.add_argument("--config", default=None, metavar="FILE.toml",
-                   help="solver settings (every key of umr_pin.retarget.settings; unknown keys are errors)")
+                   help="solver settings; docs/settings.toml lists every key with its default (unknown keys "
+                        "are errors)")
     p.add_argument("--force-correspondence", action="store_true",
                    help="rebuild the Stage I correspondence even when the cache matches")
     p.add_argument("--correspondence", default=None, metavar="FILE.npz",

@@ -270,6 +270,44 @@ class RetargetSettings:
         """Every setting as JSON (sorted keys; ``inf`` written as the string ``"inf"``)."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
+    def to_toml(self) -> str:
+        """Every setting as a TOML file that :meth:`from_toml` reads back to these settings.
+
+        Unset optional values (``None``) are written as comments; the meaning and unit of each key
+        is in the docstring of its dataclass.  ``docs/settings.toml`` is this for the defaults.
+        """
+        lines: list[str] = []
+        _toml_table(self, "", lines)
+        return "\n".join(lines).strip() + "\n"
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return ("inf" if v > 0 else "-inf") if v in (float("inf"), float("-inf")) else repr(v)
+    if isinstance(v, (int, str)):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)) or hasattr(v, "tolist"):
+        return "[" + ", ".join(_toml_value(x) for x in (v.tolist() if hasattr(v, "tolist") else v)) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _toml_table(obj, name: str, lines: list[str]) -> None:
+    """Scalars of dataclass ``obj`` under ``[name]``, then its nested dataclasses as sub-tables."""
+    fields = dataclasses.fields(obj)
+    if name:
+        lines += ["", f"[{name}]"]
+    for f in fields:
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            continue
+        lines.append(f"# {f.name} = (unset)" if v is None else f"{f.name} = {_toml_value(v)}")
+    for f in fields:
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            _toml_table(v, f"{name}.{f.name}" if name else f.name, lines)
+
 
 def _to_plain(obj):
     if dataclasses.is_dataclass(obj):
