@@ -98,16 +98,20 @@ def test_demo_interaction_writes_its_files(small_g1_correspondence, tmp_path):
     from umr_pin.sources.interaction_demo import interaction_demo
 
     robot, corr = small_g1_correspondence
-    assert main(["demo", "--interaction", "step_box", "--robot", "g1", "--correspondence", str(corr), *FRAMES,
-                 "--no-gif", "--quiet", "--out-dir", str(tmp_path)]) == 0
+    mask, height = interaction_demo("step_box").stance["Left"]
+    on = int(np.flatnonzero(mask & (height > 0))[0])  # 5 frames from where the left foot stands on the box
+    assert main(["demo", "--interaction", "step_box", "--robot", "g1", "--correspondence", str(corr),
+                 "--start", str(on), "--end", str(on + 5), "--no-gif", "--quiet", "--out-dir", str(tmp_path)]) == 0
     for name in ("step_box_g1.npz", "step_box_g1.png", "step_box_g1_metrics.json"):
         assert (tmp_path / name).is_file(), name
     res = RetargetResult.load(tmp_path / "step_box_g1.npz")
     assert res.qpos.shape == (5, robot.nq)
     assert res.source_path == interaction_demo("step_box").motion.provenance["path"]  # the step_box clip, not the demo
     metrics = json.loads((tmp_path / "step_box_g1_metrics.json").read_text())
-    box = metrics["scene_penetration"]["objects"]["box"]
+    box = metrics["scene"]["objects"]["box"]
     assert 0.0 <= box["max_depth"] <= 5e-3 and 0 <= box["worst_frame"] < 5
+    contacts = metrics["scene"]["contacts"]  # the foot on the box: source contacts, most of them kept
+    assert contacts["source_contacts"] > 0 and contacts["share"] >= 0.5
     assert np.asarray(res.extras["scene_centre"]).shape == (3,)
     with pytest.raises(SystemExit):
         main(["demo", "--interaction", "jump_box"])

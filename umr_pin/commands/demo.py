@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if scene is not None and "scene_centre" in result.extras:  # (resampling with --fps drops it)
         from umr_pin.evaluate.interaction import scene_report
 
-        report.metrics["scene_penetration"] = scene_report(robot, result, scene)
+        report.metrics["scene"] = scene_report(robot, result, scene, source=motion, correspondence=corr)
     report.write(Path(f"{stem}_metrics.json"))
     m = report.metrics
     print(f"{name} on {robot.id}: {len(qs)} frames; Stage I {t1 - t0:.1f} s, Stage II {t2 - t1:.1f} s "
@@ -87,10 +87,10 @@ def run(args: argparse.Namespace) -> int:
           f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s"
           + (f" (source, scaled to the robot: {m['source_foot_sliding']['mean']:.3f})"
              if m.get("source_foot_sliding") else ""), file=sys.stderr)
-    if "scene_penetration" in m:
+    if "scene" in m:
         print("  scene penetration max " + ", ".join(f"{k} {100 * v['max_depth']:.2f} cm"
-                                                      for k, v in m["scene_penetration"]["objects"].items()),
-              file=sys.stderr)
+                                                      for k, v in m["scene"]["objects"].items())
+              + f"; scene contacts kept {100 * m['scene']['contacts']['share']:.1f} %", file=sys.stderr)
     for suffix in (".npz", ".png") + (() if args.no_gif else (".gif",)):
         print(stem.with_suffix(suffix))
     print(f"{stem}_metrics.json")

@@ -152,20 +152,23 @@ def held_pose_error(obj, points: np.ndarray, frame_ids: np.ndarray | None = None
     return trans, rot
 
 
-__all__ = ["CONTACT_TOL", "ContactPreservation", "contact_preservation", "held_pose_error", "object_distances",
-           "scene_penetration"]
+def scene_report(robot, result, scene, tol: float = 0.005, source=None, correspondence=None,
+                 contact_points: int = 512) -> dict:
+    """Scene metrics of a :class:`~umr_pin.io.result.RetargetResult` retargeted with ``scene``.
 
-
-def scene_report(robot, result, scene, tol: float = 0.005) -> dict:
-    """Penetration of the robot into each object of ``scene`` over a :class:`~umr_pin.io.result.RetargetResult`.
-
-    Returns ``{"objects": {name: {"max_depth", "mean_depth", "frame_share", "worst_frame"}},
-    "max_depth", "tolerance"}`` (metres; ``frame_share``: frames deeper than ``tol``).
+    The scene is placed as Stage II placed it: scaled by the result's ``scale`` about its
+    ``extras/scene_centre``.  Returns ``{"objects": {name: {"max_depth", "mean_depth", "frame_share",
+    "worst_frame"}}, "max_depth", "tolerance"}`` (metres; ``frame_share``: frames deeper than
+    ``tol``), and with the ``source`` motion and the Stage I ``correspondence`` also
+    ``"contacts"``: environment-contact preservation (:func:`contact_preservation`, 2 cm) over
+    ``contact_points`` evenly spaced correspondence points, the source points scaled like the targets.
 
     Raises:
         InputError: the result does not say where Stage II placed the scene (no ``scene_centre``
             extra: it was solved without the scene, or resampled).
     """
+    from umr_pin.correspondence.binding import interpolate
+    from umr_pin.evaluate.geometry import joint_placements
     from umr_pin.robot.collision import CollisionSet
     from umr_pin.scene.decompose import with_convex_parts
     from umr_pin.scene.geometry import SceneGeometry
@@ -174,12 +177,30 @@ def scene_report(robot, result, scene, tol: float = 0.005) -> dict:
     if centre is None:
         raise InputError("scene_report: the result has no extras/scene_centre; expected a result retargeted "
                          "with this scene and not resampled")
-    placed = with_convex_parts(scene).scaled(float(result.scale), np.asarray(centre, dtype=float))
-    pen = scene_penetration(robot.model, np.asarray(result.qpos), CollisionSet(robot), SceneGeometry.build(placed),
-                            np.asarray(result.frame_ids))
+    centre, scale = np.asarray(centre, dtype=float), float(result.scale)
+    qs, ids = np.asarray(result.qpos), np.asarray(result.frame_ids)
+    placed = with_convex_parts(scene).scaled(scale, centre)
+    pen = scene_penetration(robot.model, qs, CollisionSet(robot), SceneGeometry.build(placed), ids)
     objects = {}
     for k, o in enumerate(scene.objects):
         d = pen[:, k]
         objects[o.name] = {"max_depth": float(d.max()), "mean_depth": float(d.mean()),
                            "frame_share": float((d > tol).mean()), "worst_frame": int(d.argmax())}
-    return {"objects": objects, "max_depth": float(pen.max()) if pen.size else 0.0, "tolerance": float(tol)}
+    out = {"objects": objects, "max_depth": float(pen.max()) if pen.size else 0.0, "tolerance": float(tol)}
+    if source is not None and correspondence is not None:
+        c = correspondence
+        sel = np.linspace(0, c.n_points - 1, min(contact_points, c.n_points)).astype(np.int64)
+        src = centre + scale * (interpolate(source.vertices(ids), source.faces, np.asarray(c.human_faces)[sel],
+                                            np.asarray(c.human_bary)[sel]) - centre)
+        R, o = joint_placements(robot.model, qs)
+        j = np.asarray(c.robot_joint_ids)[sel]
+        rob = np.einsum("tnij,nj->tni", R[:, j], np.asarray(c.robot_local_points)[sel]) + o[:, j]
+        cp = contact_preservation(placed, src, rob, frame_ids=ids)
+        out["contacts"] = {"share": cp.share, "source_contacts": cp.source_contacts, "kept": cp.kept,
+                           "per_object": {o.name: float(v) for o, v in zip(scene.objects, cp.per_object)},
+                           "tolerance": CONTACT_TOL, "points": int(len(sel))}
+    return out
+
+
+__all__ = ["CONTACT_TOL", "ContactPreservation", "contact_preservation", "held_pose_error", "object_distances",
+           "scene_penetration", "scene_report"]
