@@ -420,16 +420,15 @@ class AnnyBody:
         """Posed vertices (T, V, 3) from local rotations (T, B, 3, 3) and root translations (T, 3)."""
         return self.pose(self.forward_kinematics(local_rotations, root_translation), vertex_ids)
 
-    @functools.cached_property
-    def hull_ids(self) -> np.ndarray:
-        """:meth:`hull_vertex_ids`, computed once per body (about 0.2 s)."""
-        return self.hull_vertex_ids()
-
     def hull_vertex_ids(self) -> np.ndarray:
         """Indices of the vertices on the convex hull of each bone's region (vertices grouped by their
         strongest bone, bind pose): about a fifth of the mesh.  A rigidly moving region's lowest point
         is one of its hull vertices, so these find a posed mesh's lowest point (blending near joints
-        moves it by at most a few millimetres in extreme poses)."""
+        moves it by at most a few millimetres in extreme poses).  Computed once per body (about 0.2 s)."""
+        return self._hull_vertex_ids
+
+    @functools.cached_property
+    def _hull_vertex_ids(self) -> np.ndarray:
         from scipy.spatial import ConvexHull
 
         strongest = np.asarray(self.weights.argmax(axis=1)).ravel()
@@ -437,7 +436,9 @@ class AnnyBody:
         for b in np.unique(strongest):
             group = np.flatnonzero(strongest == b)
             ids.append(group if len(group) < 5 else group[ConvexHull(self.bind_vertices[group]).vertices])
-        return np.unique(np.concatenate(ids))
+        out = np.unique(np.concatenate(ids))
+        out.setflags(write=False)  # shared by every caller
+        return out
 
     def rest_local(self, n_frames: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """Identity local rotations (T, B, 3, 3) and the T-pose root translation (T, 3)."""
@@ -526,7 +527,7 @@ def lazy_anny_surface_motion(body: AnnyBody, drive: DriveFn, n_frames: int, fps:
     return SurfaceMotion(template=body.template, faces=body.faces, segments=body.segment_labels(),
                          fps=float(fps), n_frames=int(n_frames), pose_fn=pose_fn, provenance=prov,
                          joints_fn=joints_fn, joint_names=body.bone_names, subset_pose_fn=subset_pose_fn,
-                         lowest_candidates=lambda: body.hull_ids)
+                         lowest_candidates=body.hull_vertex_ids)
 
 
 __all__ = ["BONE_SEGMENTS", "DEFAULT_PHENOTYPE", "PHENOTYPE_KEYS", "RIG", "AnnyBody", "anny_surface_motion",

@@ -195,7 +195,7 @@ def _lowest_point(body: AnnyBody, drive, n_frames: int, stride: int) -> float:
     """Lowest surface z over every ``stride``-th frame: hull vertices of every frame first, then the
     :data:`FLOOR_REFINE_FRAMES` lowest frames posed in full (about 4x cheaper than posing all)."""
     sample = np.arange(0, n_frames, stride)
-    hull = body.hull_ids
+    hull = body.hull_vertex_ids()
     per_frame = np.concatenate([body.pose_local(*drive(c), vertex_ids=hull)[..., 2].min(axis=1)
                                 for c in np.array_split(sample, max(1, len(sample) // 64))])
     best = sample[np.argsort(per_frame)[:FLOOR_REFINE_FRAMES]]
