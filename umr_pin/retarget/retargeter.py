@@ -244,7 +244,8 @@ class Retargeter:
         mask = hips if hips.any() else np.ones(len(seg), dtype=bool)
         self._tpose = self.limits.clamp(model, np.asarray(corr.robot_tpose, dtype=float))
         self._robot_pelvis_offset = np.asarray(corr.robot_points, float)[mask].mean(axis=0) - self._tpose[:3]
-        self._stream: tuple[TargetMap, _PassState] | None = None
+        self._stream: tuple[TargetMap, _PassState, float | None] | None = None  # (map, state, fps) of begin()
+        self._streamed = 0  # frames stepped since begin()
         self._vdata = model.createData()  # workspace of violations()
         self.scene, self.environment = scene, environment
         self._scene_terms = None  # SceneTerms of the current run (scaled about its centre)
@@ -507,7 +508,8 @@ class Retargeter:
         t = self.settings.targets
         tmap = TargetMap.from_correspondence(self.corr, faces, template, self.selection.index,
                                              t.normal_mode, t.scale_about)
-        self._stream = (tmap, _PassState(self), None if fps is None else float(fps), [0])
+        self._stream = (tmap, _PassState(self), None if fps is None else float(fps))
+        self._streamed = 0
 
     def step(self, frame_vertices: np.ndarray) -> np.ndarray:
         """Solve the next streamed frame (posed vertices (V, 3)) sequentially; returns q (nq,).
@@ -516,8 +518,8 @@ class Retargeter:
         """
         if self._stream is None:
             raise InputError("Retargeter.step: call begin(template, faces) before streaming frames")
-        tmap, state, fps, count = self._stream
+        tmap, state, fps = self._stream
         tg = tmap.chunk(np.asarray(frame_vertices, dtype=float)[None])
-        time_s = None if fps is None else count[0] / fps
-        count[0] += 1
+        time_s = None if fps is None else self._streamed / fps
+        self._streamed += 1
         return self._frame(state, tg, 0, time_s=time_s).q.copy()
