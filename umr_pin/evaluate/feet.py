@@ -147,16 +147,19 @@ def track_rigid_foot(local: np.ndarray, R: np.ndarray, o: np.ndarray, fps: float
     return FootTrack(height, vel, _contact(window, vel, contact_height, contact_vz))
 
 
+def speed_stats(speeds: np.ndarray, empty: float = 0.0) -> dict:
+    """mean, median, p95 and max of ``speeds`` (m/s); ``empty`` for each when there are none."""
+    v = np.asarray(speeds, dtype=float)
+    if not v.size:
+        return {"mean": empty, "median": empty, "p95": empty, "max": empty}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+            "max": float(v.max())}
+
+
 def foot_sliding(tracks: dict[str, FootTrack]) -> dict:
     """Slide statistics over the contact frames of every foot: mean, median, p95, max (m/s), contact share."""
     speeds = np.concatenate([t.slide_speed[t.contact] for t in tracks.values()])
-    out = {
-        "mean": float(speeds.mean()) if speeds.size else 0.0,
-        "median": float(np.median(speeds)) if speeds.size else 0.0,
-        "p95": float(np.percentile(speeds, 95)) if speeds.size else 0.0,
-        "max": float(speeds.max()) if speeds.size else 0.0,
-        "feet": {},
-    }
+    out = {**speed_stats(speeds), "feet": {}}
     for name, t in tracks.items():
         s = t.slide_speed[t.contact]
         out["feet"][name] = {

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from umr_pin.errors import InputError
-from umr_pin.evaluate.feet import FootTrack, track_foot
+from umr_pin.evaluate.feet import FootTrack, speed_stats, track_foot
 from umr_pin.sources.segments import INDEX
 
 
@@ -103,10 +103,7 @@ def planted_sliding(source_tracks: dict[str, FootTrack], robot_tracks: dict[str,
         speeds.append(v)
         out["feet"][side] = {"frames": int(planted.sum()), "mean": float(v.mean()) if v.size else float("nan")}
     v = np.concatenate(speeds)
-    out.update(frames=int(v.size), mean=float(v.mean()) if v.size else float("nan"),
-               median=float(np.median(v)) if v.size else float("nan"),
-               p95=float(np.percentile(v, 95)) if v.size else float("nan"),
-               max=float(v.max()) if v.size else float("nan"))
+    out.update(frames=int(v.size), **speed_stats(v, empty=float("nan")))
     return out
 
 
