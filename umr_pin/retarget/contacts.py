@@ -28,8 +28,10 @@ Self-contact, over selected pairs (a, b) on different, non-adjacent segments
       weights falling linearly with the distance rank from 1 (closest) to ``self_rank_min``;
     * union, a duplicate keeps the larger weight.
 
-The distance matrix of the K points (K ~ 456) is computed once per frame with BLAS and the block
-minima are taken per segment (a loop over the <= 19 segments, never over pairs).  Whether a pair
+The distance matrix of the K points (K ~ 456) is computed once per frame with BLAS and read at the
+allowed entries only (~80k of ~200k on G1), which are listed once, grouped by segment pair, so the
+per-segment-pair minima are one ``reduceat`` (0.7 ms per frame on G1, was 1.4 ms with masked
+block minima over the whole matrix).  Whether a pair
 is one- or two-sided is decided by :class:`~umr_pin.retarget.self_contact.SelfContactPairs`.
 """
 
@@ -124,20 +126,33 @@ class SelfContactMapper:
         self.enabled = settings.self_contact and bool((seg >= 0).all()) and self.k > 1
         if not self.enabled:
             return
-        order = np.argsort(seg, kind="stable")
-        self._order = order
-        s = seg[order]
-        self._labels, self._starts = np.unique(s, return_index=True)
-        self._ends = np.append(self._starts[1:], len(s))
         A = adjacency_matrix()
-        L = self._labels
-        pos = np.searchsorted(L, s)  # block of every (sorted) point
-        self._block = pos
-        # allowed segment pairs (label a < label b, not adjacent): the upper block triangle
-        self._allowed_seg = (~A[np.ix_(L, L)]) & (L[:, None] < L[None, :])
-        # 0 where a pair is allowed, inf elsewhere: one add per frame masks the distance matrix
-        self._penalty = np.where(self._allowed_seg[pos[:, None], pos[None, :]], 0.0, np.inf).astype(np.float32)
-        self._rank_from_top = (self.k - np.arange(self.k))[:, None]  # first index wins a max
+        # the allowed entries (i, j) of the K x K distance matrix: label_i < label_j, not adjacent;
+        # listed grouped by segment pair (a, b), row-major inside a group, so that the first entry of
+        # a group attaining its minimum is the lowest row, then the lowest column
+        order = np.argsort(seg, kind="stable")
+        s = seg[order]
+        labels, starts = np.unique(s, return_index=True)
+        ends = np.append(starts[1:], len(s))
+        rows, cols, group_starts = [], [], []
+        n = 0
+        for a in range(len(labels)):
+            for b in range(a + 1, len(labels)):
+                if A[labels[a], labels[b]]:
+                    continue
+                ra, rb = order[starts[a]:ends[a]], order[starts[b]:ends[b]]
+                group_starts.append(n)
+                rows.append(np.repeat(ra, len(rb)))
+                cols.append(np.tile(rb, len(ra)))
+                n += len(ra) * len(rb)
+        if not rows:
+            self.enabled = False
+            return
+        self._rows = np.concatenate(rows)
+        self._cols = np.concatenate(cols)
+        self._flat = self._rows * self.k + self._cols
+        self._group_starts = np.asarray(group_starts, dtype=np.int64)
+        self._group_sizes = np.diff(np.append(self._group_starts, n))
 
     def empty(self) -> SelfContactMap:
         return SelfContactMap(np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)))
@@ -147,19 +162,19 @@ class SelfContactMapper:
         if not self.enabled:
             return self.empty()
         st = self.settings
-        P = np.asarray(points, dtype=float)[self._order]
-        # float32 distance matrix (half the memory traffic; 1e-7 relative is far below contact scales)
+        P = np.asarray(points, dtype=float)
+        # float32 squared distances (half the memory traffic; 1e-7 relative is far below contact
+        # scales), read at the allowed entries only
         P32 = P.astype(np.float32)
         sq = np.einsum("ij,ij->i", P32, P32)
         D2 = P32 @ P32.T
         D2 *= -2.0
         D2 += sq[:, None]
         D2 += sq[None, :]
-        np.maximum(D2, 0.0, out=D2)
-        D2 += self._penalty
+        d2_all = np.maximum(D2.ravel()[self._flat], 0.0)
         # global threshold top-k
-        ia, ib = np.nonzero(D2 <= st.tau * st.tau)
-        d2 = D2[ia, ib]
+        hit = np.flatnonzero(d2_all <= st.tau * st.tau)
+        ia, ib, d2 = self._rows[hit], self._cols[hit], d2_all[hit]
         if len(d2) > st.self_topk:
             # the k closest (argpartition, O(n)); ties at the k-th distance resolved by index order
             kth = np.partition(d2, st.self_topk - 1)[st.self_topk - 1]
@@ -167,18 +182,13 @@ class SelfContactMapper:
             keep = cand[np.lexsort((ib[cand], ia[cand], d2[cand]))[: st.self_topk]]
             ia, ib, d2 = ia[keep], ib[keep], d2[keep]
         w = np.ones(len(ia))
-        # closest pair of every allowed segment pair (a, b): block minima by reduceat, then the first
-        # row / column attaining each minimum
-        starts = self._starts
-        col_min = np.minimum.reduceat(D2, starts, axis=1)           # (K, nl): min over block b of row i
-        M = np.minimum.reduceat(col_min, starts, axis=0)            # (nl, nl): min over blocks a x b
-        wa, wb = np.nonzero(np.isfinite(M) & self._allowed_seg)
-        hit = col_min == M[self._block]                             # (K, nl): row i attains its block's min
-        first_row = self.k - np.maximum.reduceat(hit * self._rank_from_top, starts, axis=0)  # (nl, nl)
-        ca = first_row[wa, wb]
-        cd = M[wa, wb]
-        cols = (D2[ca] == cd[:, None]) & (self._block[None, :] == wb[:, None])
-        cb = np.argmax(cols, axis=1)
+        # closest pair of every allowed segment pair: group minima, then each group's first entry
+        # attaining it
+        cd = np.minimum.reduceat(d2_all, self._group_starts)
+        at_min = np.flatnonzero(d2_all == np.repeat(cd, self._group_sizes))
+        group = np.searchsorted(self._group_starts, at_min, side="right") - 1
+        first = at_min[np.r_[True, group[1:] != group[:-1]]]
+        ca, cb = self._rows[first], self._cols[first]
         rank = np.empty(len(cd))
         rank[np.argsort(cd, kind="stable")] = np.arange(len(cd))
         cw = 1.0 - (1.0 - st.self_rank_min) * rank / max(len(cd) - 1, 1)
@@ -190,8 +200,8 @@ class SelfContactMapper:
         srt = np.lexsort((-W, key))
         _, first = np.unique(key[srt], return_index=True)
         sel = srt[first]
-        a_orig, b_orig = self._order[A_[sel]], self._order[B_[sel]]
-        diff = P[A_[sel]] - P[B_[sel]]
+        a_orig, b_orig = A_[sel], B_[sel]
+        diff = P[a_orig] - P[b_orig]
         d = np.linalg.norm(diff, axis=1)
         dirs = diff / np.maximum(d, 1e-12)[:, None]
         dirs[d < 1e-12] = 0.0
