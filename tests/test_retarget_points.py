@@ -42,6 +42,23 @@ def test_matches_pinocchio_frames(g1, rng):
         np.testing.assert_allclose(kin.Jn[i], -np.cross(kin.normals[i][:, None], J[3:], axis=0), atol=1e-12)
 
 
+def test_below_is_a_superset_of_the_points_under_a_height_and_skips_far_links(g1, rng):
+    model = pin.Model(g1)
+    bp = random_points(model, 400, rng)
+    data = model.createData()
+    for _ in range(5):
+        q = random_q(model, rng)
+        pin.forwardKinematics(model, data, q)
+        z = bp.positions(data)[:, 2]
+        for h in np.quantile(z, [0.05, 0.3, 0.7]):
+            got = bp.below(data, h)
+            assert np.all(np.diff(got) > 0)  # increasing, no duplicates
+            assert set(np.flatnonzero(z < h)) <= set(got.tolist())
+            if h == np.quantile(z, 0.05):
+                assert len(got) < len(bp)  # the broad phase leaves the high links out
+        assert len(bp.below(data, z.min() - 1.0)) == 0
+
+
 def test_finite_differences_through_integrate(g1, rng, fd_jacobian):
     model = g1
     data = model.createData()

@@ -180,7 +180,9 @@ class FloorPoints:
             z, Jz = kin.positions[idx, 2], kin.Jp[idx, 2, :]
         else:
             pin.computeJointJacobians(model, data, q)
-            idx = self.select(self.points.positions(data)[:, 2])
+            near = self.points.below(data, self.z_floor + self.band)  # links near the floor only
+            z_near = self.points.positions(data, near)[:, 2] if len(near) else np.zeros(0)
+            idx = near[self.select(z_near)] if len(near) else near
             k = self.points.evaluate(model, data, idx=idx, update=False)
             z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
         return ConstraintRows(Jz, self.z_floor - z, np.full(len(idx), np.inf), "floor_points", ids=idx)

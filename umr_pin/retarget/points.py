@@ -103,6 +103,18 @@ class BoundPoints:
         order = np.argsort(inv, kind="stable")  # points grouped by parent joint, for _rigid_transform
         object.__setattr__(self, "_order", order)
         object.__setattr__(self, "_starts", np.searchsorted(inv[order], np.arange(len(uniq) + 1)))
+        # per parent joint, a bounding sphere of its points (centre in the joint frame, radius)
+        centre = np.zeros((len(uniq), 3))
+        radius = np.zeros(len(uniq))
+        if n:
+            lo = np.full((len(uniq), 3), np.inf)
+            hi = np.full((len(uniq), 3), -np.inf)
+            np.minimum.at(lo, inv, pos)
+            np.maximum.at(hi, inv, pos)
+            centre = 0.5 * (lo + hi)
+            np.maximum.at(radius, inv, np.linalg.norm(pos - centre[inv], axis=1))
+        object.__setattr__(self, "_sphere_centre", centre)
+        object.__setattr__(self, "_sphere_radius", radius)
 
     def __len__(self) -> int:
         return len(self.joint_ids)
@@ -144,6 +156,18 @@ class BoundPoints:
         out = np.empty_like(srt)
         out[self._order] = srt
         return out
+
+    def below(self, data: pin.Data, z: float) -> np.ndarray:
+        """Indices (increasing) of the points that MAY lie below height ``z`` (m), from ``data.oMi``:
+        those of the joints whose bounding sphere reaches below it (a broad phase; every point under
+        ``z`` is in the answer, the points of links far above it are not read)."""
+        if not len(self):
+            return np.zeros(0, dtype=np.int64)
+        R, o = joint_placements(data, self._uniq)
+        cz = np.einsum("kj,kj->k", R[:, 2, :], self._sphere_centre) + o[:, 2]
+        near = np.flatnonzero(cz - self._sphere_radius < z)
+        return np.sort(np.concatenate([self._order[self._starts[k]:self._starts[k + 1]] for k in near.tolist()]
+                                      or [np.zeros(0, dtype=np.int64)]))
 
     def positions(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World positions (N, 3), metres, from ``data.oMi`` (run ``pin.forwardKinematics`` first)."""

@@ -129,7 +129,7 @@ class _Solver:
 
     def _fresh(self) -> None:
         """A new ProxSuite object (``init`` alone keeps the previous result as the warm start)."""
-        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True)
+        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True, dense_backend=proxqp.dense.DenseBackend.PrimalDualLDLT)
         s = self.qp.settings
         s.eps_abs = self.settings.eps_abs
         s.eps_rel = 0.0

@@ -400,8 +400,10 @@ class Retargeter:
                 worst = max(worst, blk.margin - float(d.phi.min()))
         if cst.floor_points:
             pin.forwardKinematics(self.model, data, q)
-            z = self.floor_points.positions(data)[:, 2]
-            worst = max(worst, cst.z_floor - float(z.min()))
+            near = self.floor_points.below(data, cst.z_floor)  # only links reaching the floor can violate
+            if len(near):
+                z = self.floor_points.positions(data, near)[:, 2]
+                worst = max(worst, cst.z_floor - float(z.min()))
         cs = self.collision_set
         if cs is not None:
             cs.update(q)
