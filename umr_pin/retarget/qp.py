@@ -14,7 +14,9 @@ box and rows.
 
 One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
-constraints ran to the iteration limit on this machine).  The number of inequality rows is fixed
+constraints ran to the iteration limit on this machine), with the PrimalDualLDLT backend (ProxSuite's
+automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 steps PrimalDualLDLT
+took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The number of inequality rows is fixed
 (``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
@@ -129,7 +131,8 @@ class _Solver:
 
     def _fresh(self) -> None:
         """A new ProxSuite object (``init`` alone keeps the previous result as the warm start)."""
-        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True, dense_backend=proxqp.dense.DenseBackend.PrimalDualLDLT)
+        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True,
+                                  dense_backend=proxqp.dense.DenseBackend.PrimalDualLDLT)
         s = self.qp.settings
         s.eps_abs = self.settings.eps_abs
         s.eps_rel = 0.0
