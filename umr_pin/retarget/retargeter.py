@@ -408,8 +408,11 @@ class Retargeter:
         if cs is not None:
             cs.update(q)
             if cst.floor_collision:
-                f = cs.floor_distances(q, floor_z=cst.z_floor, update=False)
-                worst = max(worst, cst.floor_margin - float(f.phi.min()))
+                # only objects whose bounding sphere reaches below the margin can violate it
+                near = cs.floor_candidates(cst.z_floor, cst.floor_margin)
+                if len(near):
+                    f = cs.floor_distances(q, floor_z=cst.z_floor, update=False, objects=near)
+                    worst = max(worst, cst.floor_margin - float(f.phi.min()))
             if cst.self_collision:
                 sd = cs.self_distances(q, threshold=0.0, update=False)
                 if len(sd.phi):
