@@ -249,7 +249,7 @@ class RetargetSettings:
     @classmethod
     def from_dict(cls, data: dict, source: str = "settings") -> RetargetSettings:
         """Build from nested dicts (TOML tables); unknown keys and wrong types raise ConfigError."""
-        return _build(cls, data, source, "")
+        return _build(cls, data, source, "", cls())
 
     @classmethod
     def from_toml(cls, path: str | os.PathLike) -> RetargetSettings:
@@ -319,7 +319,13 @@ def _to_plain(obj):
     return obj
 
 
-def _build(cls, data, source: str, prefix: str):
+def _build(cls, data, source: str, prefix: str, base):
+    """``base`` with the keys of ``data`` replaced (nested tables recursively).
+
+    A table starts from the PARENT's default of that field (``RetargetSettings().solver`` takes 3
+    iterations, the bare ``SolverSettings()`` 1), so a file that sets one key of a table keeps the
+    other defaults of docs/settings.toml.
+    """
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: [{prefix.rstrip('.')}] must be a table")
     hints = typing.get_type_hints(cls)
@@ -330,11 +336,11 @@ def _build(cls, data, source: str, prefix: str):
             raise ConfigError(f"{source}: unknown key '{prefix}{key}'; expected one of {sorted(names)}")
         tp = hints[key]
         if dataclasses.is_dataclass(tp):
-            kwargs[key] = _build(tp, value, source, f"{prefix}{key}.")
+            kwargs[key] = _build(tp, value, source, f"{prefix}{key}.", getattr(base, key))
             continue
         kwargs[key] = _coerce(value, tp, source, prefix + key)
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs)
     except ConfigError:
         raise
     except (TypeError, ValueError) as exc:
