@@ -1,4 +1,4 @@
-"""GroundContact / GroundAnchors: z-row values and finite differences."""
+"""GroundContact / GroundAnchors / NoSlipRows: row values and finite differences."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from umr_pin.retarget.ground import GroundAnchors, GroundContact
+from umr_pin.retarget.ground import GroundAnchors, GroundContact, NoSlipRows
 from umr_pin.retarget.points import BoundPoints
 
 
@@ -45,6 +45,54 @@ def test_anchors(g1, rng, fd_jacobian):
     J_fd = fd_jacobian(lambda x: block.residual(g1, data, x)[0], q,
                        plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
     np.testing.assert_allclose(J, J_fd, atol=1e-6 * max(1.0, np.abs(J).max()))
+
+
+def test_no_slip_rows_hold_xy_with_exact_jacobians_and_a_few_points_per_link(g1, rng, fd_jacobian):
+    data = g1.createData()
+    # 12 points on joint 5, 3 on joint 9
+    jid = np.array([5] * 12 + [9] * 3)
+    points = BoundPoints(jid, rng.normal(size=(15, 3)) * 0.1, rng.normal(size=(15, 3)))
+    q = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
+    kin = points.evaluate(g1, data, q)
+    anchors = kin.positions + np.array([0.01, -0.02, 0.3])  # z is not read
+    block = NoSlipRows(points, np.arange(15), anchors, tol=0.001, per_link=4)
+    assert len(block.index) == 4 + 3  # spread subset of joint 5, every point of joint 9
+    assert set(block.index[block.index >= 12].tolist()) == {12, 13, 14}
+    rows = block.rows(g1, data, q, kin)
+    assert len(rows) == 2 * 7 and rows.name == "no_slip" and rows.relaxable
+    gap = np.tile([0.01, -0.02], 7)
+    np.testing.assert_allclose(rows.lower, gap - 0.001, atol=1e-12)
+    np.testing.assert_allclose(rows.upper, gap + 0.001, atol=1e-12)
+    # the row matrix is d(p_xy)/d dq of the held points (finite differences through integrate)
+    J_fd = fd_jacobian(lambda x: points.evaluate(g1, data, x).positions[block.index][:, :2].reshape(-1), q,
+                       plus=lambda a, d: pin.integrate(g1, a, d), ndx=g1.nv)
+    np.testing.assert_allclose(rows.A, J_fd, atol=1e-6 * max(1.0, np.abs(rows.A).max()))
+    # satisfied at the anchors themselves: dq = 0 lies inside every band
+    at = NoSlipRows(points, np.arange(15), kin.positions, tol=0.001).rows(g1, data, q, kin)
+    assert at.violation(np.zeros(g1.nv)) == 0.0
+    assert len(NoSlipRows(points, np.zeros(0, np.int64), np.zeros((0, 3))).rows(g1, data, q, kin)) == 0
+
+
+def test_no_slip_rows_hold_the_points_against_a_pull_in_the_solver(g1, rng):
+    from umr_pin.retarget.step import FrameSolver
+    from umr_pin.retarget.tracking import PointTracking
+
+    data = g1.createData()
+    foot = g1.getJointId("left_ankle_roll_joint")
+    jid = np.concatenate([np.full(6, foot), rng.integers(1, g1.njoints, 40)])
+    points = BoundPoints(jid, rng.normal(size=(46, 3)) * 0.05, rng.normal(size=(46, 3)))
+    q0 = pin.neutral(g1)
+    p0 = points.evaluate(g1, data, q0).positions
+    pull = PointTracking(points, np.arange(46), p0 + np.array([0.05, 0.03, 0.0]), cost=10.0)
+    held = np.arange(6)
+    moved = {}
+    for hold in (False, True):
+        rows = [NoSlipRows(points, held, p0[held], tol=0.001, per_link=6)] if hold else []
+        res = FrameSolver(g1).solve(q0, [pull], rows, points=points, iters=3)
+        p = points.evaluate(g1, data, res.q).positions
+        moved[hold] = np.linalg.norm(p[held, :2] - p0[held, :2], axis=1).max()
+    assert moved[False] > 0.02  # the pull drags the foot points
+    assert moved[True] <= 0.0015  # held within tol (plus linearisation error)
 
 
 def test_anchor_tracker_keeps_targets_while_anchored():

@@ -5,6 +5,20 @@ GroundContact (1 row per active point i, metres):
 GroundAnchors (3 rows per anchored point i, metres):
     r_i = sqrt(c w_i) (p_i(q) - a_i),           J_i = sqrt(c w_i) J_p,i
 
+NoSlipRows (hard rows of the step QP, 2 per held point: x and y, metres):
+    |p_i,xy(q) + J_p,i,xy dq - a_i,xy| <= tol,     a_i = p_i at the frame's warm start
+on at most ``per_link`` anchored points of every link (the farthest-spread ones in the link frame:
+a few points lock a rigid link).  With ``tol = v dt`` a held point moves at most ``v`` (m/s)
+horizontally from one frame to the next, to first order.  Why: the soft anchors alone lost to the
+pull of the ~450 tracked points: on Talos / cmu_131_01 the anchored foot points ended 2-7 mm (up
+to 16 mm) from their anchors every frame and the planted foot slid 5-6 cm/s; stiffer anchors
+(cost 1e5) did not help (10 cm/s: a few Gauss-Newton steps cannot balance such weights).  The rows
+hold the position of the warm start, not a stored anchor: ``dq = 0`` satisfies them exactly, so
+they never make the QP infeasible (anchors stored over several frames did: points entering at
+different frames, or the foot and shin both held, disagree with any rigid motion by the
+millimetres they moved in between; iCub on cmu_131_03 then fell back to the slack QP on 40 % of
+the steps).  They are relaxable for the QP fallback all the same.
+
 ``h_i`` is the target height (reference: max(z_src, 0), snapped to 0 below 5 mm), ``a_i`` the anchor
 position fixed when the point entered the anchor set.  Reference weights, in this project's
 sqrt(cost) convention: contact cost 100 with w_i = s_i^2 (the reference row scale is 10 s_i),
@@ -19,7 +33,9 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.retarget.selection import farthest_point_sampling_nd
 from umr_pin.retarget.tracking import PointTracking
 
 #: Reference-equivalent cost of a ground-contact row (row scale 10 s, weight (10 s)^2).
@@ -70,6 +86,51 @@ class GroundAnchors(PointTracking):
     """
 
     cost: float = GROUND_ANCHOR_COST
+
+
+@dataclass(frozen=True)
+class NoSlipRows:
+    """Hard no-slip rows: held points stay within ``tol`` of ``start`` horizontally.
+
+    Attributes:
+        points: the bound-point set the indices refer to.
+        index: (K,) anchored points (int into ``points``).
+        start: (K, 3) their positions at the frame's warm start, metres (only x, y are read).
+        tol: half-width of the allowed band (m): the speed bound times the frame step.
+        per_link: at most this many held points per parent joint (farthest-point spread in the
+            joint frame, starting from the link's first anchored point).
+    """
+
+    points: BoundPoints
+    index: np.ndarray
+    start: np.ndarray
+    tol: float = 0.0003
+    per_link: int = 4
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        idx = check_index(name, self.index, self.points)
+        start = check_array(name, "start", self.start, (len(idx), 3))
+        keep = []
+        jid = self.points.joint_ids[idx]
+        for j in np.unique(jid):
+            k = np.flatnonzero(jid == j)
+            if len(k) > self.per_link:
+                k = k[farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)]
+            keep.append(k)
+        keep = np.sort(np.concatenate(keep)) if keep else np.zeros(0, dtype=np.int64)
+        object.__setattr__(self, "index", idx[keep])
+        object.__setattr__(self, "start", start[keep])
+
+    def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+             kin: PointKinematics | None = None) -> ConstraintRows:
+        """2 rows (x, y) per held point, linearised at q."""
+        if not len(self.index):
+            return ConstraintRows.empty(model.nv, "no_slip")
+        k = point_rows(self.points, self.index, model, data, q, kin)
+        gap = (self.start[:, :2] - k.positions[:, :2]).reshape(-1)
+        A = k.Jp[:, :2, :].reshape(-1, model.nv)
+        return ConstraintRows(A, gap - self.tol, gap + self.tol, "no_slip", ids=np.repeat(self.index, 2))
 
 
 @dataclass

@@ -57,7 +57,7 @@ from umr_pin.retarget.constraints import (
 from umr_pin.retarget.contacts import SelfContactMapper, ground_map
 from umr_pin.retarget.dp import merge_bidirectional
 from umr_pin.retarget.filter import filter_trajectory
-from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact
+from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact, NoSlipRows
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.retarget.qp import FLAG_FALLBACK
 from umr_pin.retarget.selection import Selection, segment_costs, select_points
@@ -105,6 +105,9 @@ class _PassState:
         self.prev_targets: np.ndarray | None = None      # (K, 3) point targets of the last solved frame
         self.prev_time: float | None = None              # its time (s)
 
+
+#: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
+NO_SLIP_CONTACT = 0.01
 
 #: At most this many hull vertices per link join the floor-clearance points.
 FLOOR_HULL_POINTS_PER_LINK = 128
@@ -306,7 +309,7 @@ class Retargeter:
         if len(self._idx_n):
             blocks.append(NormalTracking(pts, self._idx_n, target_n[self._idx_n],
                                          self.selection.normal_cost[self._idx_n]))
-        speed = None
+        speed = dt = None
         if state.prev_targets is not None and time_s is not None and time_s != state.prev_time:
             dt = abs(time_s - state.prev_time)
             speed = np.linalg.norm(target_p[:, :2] - state.prev_targets[:, :2], axis=1) / dt
@@ -314,12 +317,15 @@ class Retargeter:
         gm = ground_map(target_p[:, 2], float(tg.lowest[t]), c, st.constraints.z_floor, speed)
         if len(gm.index) and c.ground_cost > 0:
             blocks.append(GroundContact(pts, gm.index, gm.heights, gm.strength ** 2, c.ground_cost))
+        no_slip = None
         if c.anchors and not first:
             kin0 = state.solver.kinematics(q_init, pts)
             anchor = state.anchors.update(gm.anchor_index, kin0.positions[gm.anchor_index],
                                           target_p[gm.anchor_index], gm.anchor_heights)
             if len(gm.anchor_index) and c.anchor_cost > 0:
                 blocks.append(GroundAnchors(pts, gm.anchor_index, anchor, gm.anchor_strength ** 2, c.anchor_cost))
+            if len(gm.anchor_index) and c.no_slip and dt is not None:
+                no_slip = self._no_slip(state, gm.anchor_index, kin0.positions[gm.anchor_index], c.no_slip_speed * dt)
         if self.mapper.enabled and c.self_cost > 0:
             sc = self.mapper(target_p)
             if len(sc):
@@ -337,6 +343,8 @@ class Retargeter:
             constraints = self._cached_constraints
             for block in constraints:
                 block.reset()
+        if no_slip is not None:  # first: the QP drops rows beyond max_rows from the end
+            constraints = [*no_slip, *constraints]
         env = self._scene_terms
         if env is not None and frame_id is not None:
             blocks += env.residuals(frame_id, target_p)
@@ -348,6 +356,23 @@ class Retargeter:
                                  gm.anchor_heights)
         state.q_prev2, state.q_prev = state.q_prev, res.q
         return res
+
+    def _no_slip(self, state: _PassState, anchored: np.ndarray, start: np.ndarray, tol: float) -> list:
+        """The :class:`NoSlipRows` of a frame: the anchored correspondence points, and on each of their
+        links the hull corners touching the floor at the warm start (``state.solver.data``), which a
+        foot tilting about the held correspondence points would otherwise slide."""
+        c, cst = self.settings.contacts, self.settings.constraints
+        out = [NoSlipRows(self.points, anchored, start, tol, c.no_slip_points)]
+        fp, data = self.floor_points, state.solver.data
+        near = fp.below(data, cst.z_floor + NO_SLIP_CONTACT)
+        if len(near):
+            near = near[np.isin(fp.joint_ids[near], self.points.joint_ids[anchored])]
+        if len(near):
+            p = fp.positions(data, near)
+            on = p[:, 2] < cst.z_floor + NO_SLIP_CONTACT
+            if on.any():
+                out.append(NoSlipRows(fp, near[on], p[on], tol, c.no_slip_points))
+        return out
 
     def _hold(self, state: _PassState) -> FrameResult:
         """A frame whose source is not finite (NaN / inf vertices) or that the source marks invalid

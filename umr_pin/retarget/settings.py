@@ -113,14 +113,28 @@ class ContactSettings:
             planted when it is also slow (:mod:`umr_pin.retarget.contacts`); < 0 restores the
             reference rule (only points snapped to the floor).  Measured (G1, robot foot sliding
             over the frames where the source foot is planted, evaluator ``planted_sliding``):
-            cmu_131_01 0.169 -> 0.053 m/s mean, the demo 0.020 -> 0.012 m/s (reference settings:
-            0.079).  ``anchor_speed`` 0.1 / 0.15 / 0.3 gave the same on both clips; 0.3 pinned the
+            cmu_131_01 0.169 -> 0.053 m/s mean at 0.02, the demo 0.020 -> 0.012 m/s (reference
+            settings: 0.079).  Default 0.05, the evaluator's contact height: at 0.02 a foot planted
+            4-5 cm above the other one (BVH bodies) had no anchor at all (Talos cmu_131_01: 9 of
+            28 planted frames of the left foot, 0.28 m/s there); 0.05 took Talos 10.0 -> 6.3 cm/s on
+            cmu_131_01, 12.4 -> 8.0 on cmu_131_03, G1 5.5 -> 4.6 and 3.6 -> 3.0, fidelity unchanged
+            (before the no-slip rows).  ``anchor_speed`` 0.1 / 0.15 / 0.3 gave the same on both clips; 0.3 pinned the
             slowly sliding feet of the known-answer test clip (2.4 cm point error, 0.36 mm at 0.1).
         anchor_speed: planted points move slower than this (m/s, scaled source, horizontal);
             ``inf`` disables the test (reference).
         anchor_drift: an anchor is renewed once its source point has moved this far (m,
             horizontal) since the anchor was set (:class:`~umr_pin.retarget.ground.AnchorTracker`);
             ``inf``: never (reference).
+        no_slip: also bound the horizontal speed of the anchored points, and of the hull corners
+            of their links that touch the floor, by HARD rows of the step QP
+            (:class:`~umr_pin.retarget.ground.NoSlipRows`; not in the reference, whose soft anchors
+            are the only no-slip term).  Measured (planted sliding, anchor_height 0.05): Talos
+            cmu_131_01 6.3 -> 3.7 cm/s, cmu_131_03 8.0 -> 3.8; G1 4.6 -> 4.3 and 3.0 -> 3.1; about
+            5 % slower.  What remains is mostly lift-off / touch-down frames and the trajectory
+            filter (G1 cmu_131_01 without the filter: 2.8 cm/s).
+        no_slip_speed: that bound (m/s): a held point moves at most ``no_slip_speed / fps``
+            horizontally from the previous frame's pose.
+        no_slip_points: at most this many held points per link.
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
@@ -135,9 +149,12 @@ class ContactSettings:
     ground_cost: float = 100.0
     anchors: bool = True
     anchor_cost: float = 800.0
-    anchor_height: float = 0.02
+    anchor_height: float = 0.05
     anchor_speed: float = 0.1
     anchor_drift: float = 0.02
+    no_slip: bool = True
+    no_slip_speed: float = 0.01
+    no_slip_points: int = 4
     self_contact: bool = True
     self_topk: int = 256
     self_rank_min: float = 0.1
@@ -153,6 +170,9 @@ class ContactSettings:
                 raise ConfigError(f"contacts.{name} must be >= 0, got {getattr(self, name)}")
         if not self.tau > 0:
             raise ConfigError(f"contacts.tau must be > 0, got {self.tau}")
+        if not (self.no_slip_speed >= 0 and self.no_slip_points >= 1):
+            raise ConfigError(f"contacts.no_slip_speed must be >= 0 and no_slip_points >= 1, got "
+                              f"{self.no_slip_speed}, {self.no_slip_points}")
 
 
 @dataclass(frozen=True)
