@@ -533,7 +533,8 @@ class Retargeter:
     def begin(self, template: np.ndarray, faces: np.ndarray, fps: float | None = None) -> None:
         """Start a real-time stream on a source with ``template`` (V, 3) and ``faces`` (F, 3).
 
-        ``fps``: the stream's frame rate, for the speed test of the anchors (``None`` skips it).
+        ``fps``: the stream's frame rate, for the speed test of the anchors and the speed bound of the
+        no-slip rows (``None`` skips both).
         """
         t = self.settings.targets
         tmap = TargetMap.from_correspondence(self.corr, faces, template, self.selection.index,
