@@ -32,9 +32,11 @@ def test_ground_map_known_answer():
 def test_planted_anchors_near_the_frame_ground_and_slow():
     # a body standing 3.6 cm above the floor (as BVH-driven bodies do): nothing snaps to the floor
     z = np.array([0.036, 0.04, 0.07, 0.2])
-    assert ground_map(z, 0.036).anchor_index.tolist() == [0, 1]              # within 2 cm of the lowest
+    assert ground_map(z, 0.036).anchor_index.tolist() == [0, 1, 2]           # within 5 cm of the lowest
+    two = ContactSettings(anchor_height=0.02)
+    assert ground_map(z, 0.036, two).anchor_index.tolist() == [0, 1]         # within 2 cm
     slow = ground_map(z, 0.036, speed=np.array([0.1, 0.5, 0.0, 0.0]))
-    assert slow.anchor_index.tolist() == [0]                                  # the 0.5 m/s point slides
+    assert slow.anchor_index.tolist() == [0, 2]                               # the 0.5 m/s point slides
     ref = ContactSettings(anchor_height=-1.0, anchor_speed=float("inf"))
     assert ground_map(z, 0.036, ref).anchor_index.tolist() == []             # the reference rule
     # a point skimming the floor fast is not planted, even snapped
