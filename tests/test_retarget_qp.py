@@ -100,6 +100,23 @@ def test_infeasible_rows_fall_back_to_slack(rng):
     assert res.slack.shape == (2,) and np.abs(res.slack).max() > 0.05
 
 
+def test_optional_rows_are_dropped_before_any_slack(rng):
+    r, J = problem(rng, scale=0.1)
+    e = np.zeros((1, NV))
+    e[0, 10] = 1.0
+    hard = ConstraintRows(e, np.array([0.3]), np.array([np.inf]), "floor")
+    wish = ConstraintRows(e, np.array([-0.01]), np.array([0.01]), "no_slip", optional=True)  # clashes
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, wish])
+    assert res.flags == FLAG_RELAXED and res.slack.size == 0  # no slack QP: the hard row holds as is
+    expect = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard])
+    np.testing.assert_allclose(res.dq, expect.dq, atol=1e-6)
+    assert res.dq[10] >= 0.3 - 1e-6
+    # compatible optional rows are kept
+    ok = ConstraintRows(e, np.array([0.3]), np.array([0.31]), "no_slip", optional=True)
+    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, ok])
+    assert res.flags == 0 and 0.3 - 1e-6 <= res.dq[10] <= 0.31 + 1e-6
+
+
 def test_unrelaxable_infeasible_gives_zero_step(rng):
     r, J = problem(rng, scale=0.1)
     e0 = np.zeros((2, NV))

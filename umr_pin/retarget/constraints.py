@@ -51,6 +51,8 @@ class ConstraintRows:
         name: the block that made them (diagnostics).
         relaxable: whether the QP may add slack to these rows when it fails.
         ids: optional (k,) int identifying each row (point index, collision pair index).
+        optional: rows the QP drops first when it fails, before any slack (the no-slip rows:
+            a preference, where floor and collision rows are safety).
     """
 
     A: np.ndarray
@@ -59,6 +61,7 @@ class ConstraintRows:
     name: str = ""
     relaxable: bool = True
     ids: np.ndarray | None = None
+    optional: bool = False
 
     def __post_init__(self) -> None:
         k = self.A.shape[0]

@@ -17,7 +17,8 @@ hold the position of the warm start, not a stored anchor: ``dq = 0`` satisfies t
 they never make the QP infeasible (anchors stored over several frames did: points entering at
 different frames, or the foot and shin both held, disagree with any rigid motion by the
 millimetres they moved in between; iCub on cmu_131_03 then fell back to the slack QP on 40 % of
-the steps).  They are relaxable for the QP fallback all the same.
+the steps).  Frames can still make them incompatible with the floor and collision rows (two held feet
+touching each other): they are ``optional``, so a QP that fails drops them before it tries slack.
 
 ``h_i`` is the target height (reference: max(z_src, 0), snapped to 0 below 5 mm), ``a_i`` the anchor
 position fixed when the point entered the anchor set.  Reference weights, in this project's
@@ -130,7 +131,8 @@ class NoSlipRows:
         k = point_rows(self.points, self.index, model, data, q, kin)
         gap = (self.start[:, :2] - k.positions[:, :2]).reshape(-1)
         A = k.Jp[:, :2, :].reshape(-1, model.nv)
-        return ConstraintRows(A, gap - self.tol, gap + self.tol, "no_slip", ids=np.repeat(self.index, 2))
+        return ConstraintRows(A, gap - self.tol, gap + self.tol, "no_slip", ids=np.repeat(self.index, 2),
+                              optional=True)
 
 
 @dataclass

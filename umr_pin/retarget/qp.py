@@ -20,6 +20,7 @@ took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  Th
 (``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
+  0. without the ``optional`` rows (flag 4), when there are any;
   1. retry with a free slack s per relaxable row, ``lower <= C dq + s <= upper`` with cost
      ``slack_cost/2 ||s||^2`` (flags 1 | 4);
   2. then the same with a trust region ``fallback_trust_scale * eta`` (flags 1 | 4 | 2);
@@ -206,13 +207,16 @@ class StepQP:
             self._solvers[key] = _Solver(n, n_in, self.settings, self.stats)
         return self._solvers[key]
 
-    def _stack_rows(self, rows: Sequence[ConstraintRows]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-        """(C, lower, upper, relaxable mask) padded to ``max_rows``; and the number of real rows."""
+    def _stack_rows(self, rows: Sequence[ConstraintRows]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]:
+        """(C, lower, upper, relaxable mask) padded to ``max_rows``; the number of real rows; the
+        optional-row mask."""
         m = self.settings.max_rows
         C = np.zeros((m, self.nv))
         lo = np.full(m, -np.inf)
         up = np.full(m, np.inf)
         relax = np.zeros(m, dtype=bool)
+        optional = np.zeros(m, dtype=bool)
         k = 0
         for block in rows:
             if block.A.shape[1:] != (self.nv,):
@@ -225,8 +229,9 @@ class StepQP:
             lo[k:k + take] = block.lower[:take]
             up[k:k + take] = block.upper[:take]
             relax[k:k + take] = block.relaxable
+            optional[k:k + take] = block.optional
             k += take
-        return C, lo, up, relax, k
+        return C, lo, up, relax, k, optional
 
     # --- solving -----------------------------------------------------------------------------
     def solve(self, r: np.ndarray, J: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None,
@@ -242,15 +247,25 @@ class StepQP:
         H = J.T @ J
         H[np.diag_indices(nv)] += self.settings.damping
         g = J.T @ r
-        C, lo, up, relax, k = self._stack_rows(rows)
+        C, lo, up, relax, k, optional = self._stack_rows(rows)
         eta = self.settings.trust_radius
 
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
         if res is not None:
             return res
+        flags = 0
+        if optional.any():  # drop the optional rows (free rows, same shape: the solver object stays)
+            log.debug("StepQP: QP failed; retrying without %d optional rows", int(optional.sum()))
+            C, lo, up = C.copy(), lo.copy(), up.copy()
+            C[optional], lo[optional], up[optional] = 0.0, -np.inf, np.inf
+            relax = relax & ~optional
+            flags = FLAG_RELAXED
+            res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
+            if res is not None:
+                return _with_flags(res, flags)
         if not relax[:k].any():
             log.warning("StepQP: QP failed (%d rows, none relaxable); keeping dq = 0", k)
-            return StepResult(np.zeros(nv), FLAG_FALLBACK, 0.0, 0, "zero-step", np.zeros(0))
+            return StepResult(np.zeros(nv), FLAG_FALLBACK | flags, 0.0, 0, "zero-step", np.zeros(0))
         log.info("StepQP: QP failed; retrying with slack on %d relaxable rows", int(relax[:k].sum()))
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=relax)
         if res is not None:

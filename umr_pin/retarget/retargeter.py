@@ -108,6 +108,16 @@ class _PassState:
 
 #: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
 NO_SLIP_CONTACT = 0.01
+#: At most this many held points (2 QP rows each) per frame: the floor and collision rows take up
+#: to 128 + 2 x 64 of the QP's 256.
+NO_SLIP_MAX_POINTS = 16
+
+
+def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
+    """``rows`` restricted to its first ``n`` held points (their order: by link, spread within)."""
+    if len(rows.index) <= n:
+        return rows
+    return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], rows.tol, rows.per_link)
 
 #: At most this many hull vertices per link join the floor-clearance points.
 FLOOR_HULL_POINTS_PER_LINK = 128
@@ -169,7 +179,7 @@ class _OncePerFrame:
             return r
         q0, r = self._at
         shift = r.A @ pin.difference(model, q0, q)
-        return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids)
+        return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids, r.optional)
 
 
 def _even_step(ids: np.ndarray) -> int:
@@ -343,8 +353,8 @@ class Retargeter:
             constraints = self._cached_constraints
             for block in constraints:
                 block.reset()
-        if no_slip is not None:  # first: the QP drops rows beyond max_rows from the end
-            constraints = [*no_slip, *constraints]
+        if no_slip is not None:  # last: over max_rows the QP drops rows from the end, floor and
+            constraints = [*constraints, *no_slip]  # collision rows go first
         env = self._scene_terms
         if env is not None and frame_id is not None:
             blocks += env.residuals(frame_id, target_p)
@@ -362,16 +372,18 @@ class Retargeter:
         links the hull corners touching the floor at the warm start (``state.solver.data``), which a
         foot tilting about the held correspondence points would otherwise slide."""
         c, cst = self.settings.contacts, self.settings.constraints
-        out = [NoSlipRows(self.points, anchored, start, tol, c.no_slip_points)]
+        held = NoSlipRows(self.points, anchored, start, tol, c.no_slip_points)
+        out = [_first_points(held, NO_SLIP_MAX_POINTS)]
+        room = NO_SLIP_MAX_POINTS - len(out[0].index)
         fp, data = self.floor_points, state.solver.data
-        near = fp.below(data, cst.z_floor + NO_SLIP_CONTACT)
+        near = fp.below(data, cst.z_floor + NO_SLIP_CONTACT) if room > 0 else np.zeros(0, np.int64)
         if len(near):
             near = near[np.isin(fp.joint_ids[near], self.points.joint_ids[anchored])]
         if len(near):
             p = fp.positions(data, near)
             on = p[:, 2] < cst.z_floor + NO_SLIP_CONTACT
             if on.any():
-                out.append(NoSlipRows(fp, near[on], p[on], tol, c.no_slip_points))
+                out.append(_first_points(NoSlipRows(fp, near[on], p[on], tol, c.no_slip_points), room))
         return out
 
     def _hold(self, state: _PassState) -> FrameResult:
