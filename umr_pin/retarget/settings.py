@@ -131,7 +131,8 @@ class ContactSettings:
             are the only no-slip term).  Measured (planted sliding, anchor_height 0.05): Talos
             cmu_131_01 6.3 -> 3.7 cm/s, cmu_131_03 8.0 -> 3.8; G1 4.6 -> 4.3 and 3.0 -> 3.1; about
             5 % slower.  What remains is mostly lift-off / touch-down frames and the trajectory
-            filter (G1 cmu_131_01 without the filter: 2.8 cm/s).
+            filter (G1 cmu_131_01 without the filter: 2.8 cm/s).  At most 16 held points per frame;
+            a QP that cannot meet them with the floor and collision rows drops them first.
         no_slip_speed: that bound (m/s): a held point moves at most ``no_slip_speed / fps``
             horizontally from the previous frame's pose.
         no_slip_points: at most this many held points per link.
