@@ -26,6 +26,12 @@ hull corners) + floor collision + self-collision on, 1.9 Gauss-Newton iterations
 pelvis and hip triangles and the body's hull vertices, ~4,000 of 13,718): source posing 0.35 ms per
 frame (2840 frames/s, was 1.16 ms on the whole mesh), sequential 81-95 frames/s.
 
+2026-12-17, later (load about 1; G1 demo, trained correspondence): ProxSuite's PrimalDualLDLT
+backend (81 -> 104 frames/s), the floor broad phases (floor points and the projection's object
+distances read only the links near the floor: -> 117), the self-contact map on its allowed entries
+(1.4 -> 0.7 ms per frame); the hard no-slip rows then cost about 5 %: ``scripts/bench.py`` measured
+98 frames/s sequential, 47 bidirectional.
+
 The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
 work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
