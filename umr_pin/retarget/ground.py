@@ -13,12 +13,12 @@ horizontally from one frame to the next, to first order.  Why: the soft anchors 
 pull of the ~450 tracked points: on Talos / cmu_131_01 the anchored foot points ended 2-7 mm (up
 to 16 mm) from their anchors every frame and the planted foot slid 5-6 cm/s; stiffer anchors
 (cost 1e5) did not help (10 cm/s: a few Gauss-Newton steps cannot balance such weights).  The rows
-hold the position of the warm start, not a stored anchor: ``dq = 0`` satisfies them exactly, so
-they never make the QP infeasible (anchors stored over several frames did: points entering at
-different frames, or the foot and shin both held, disagree with any rigid motion by the
-millimetres they moved in between; iCub on cmu_131_03 then fell back to the slack QP on 40 % of
-the steps).  Frames can still make them incompatible with the floor and collision rows (two held feet
-touching each other): they are ``optional``, so a QP that fails drops them before it tries slack.
+hold the position of the warm start, not a stored anchor: ``dq = 0`` satisfies them exactly, so on
+their own they never make the QP infeasible (anchors stored over several frames did: points
+entering at different frames, or the foot and shin both held, disagree with any rigid motion by
+the millimetres they moved in between; iCub on cmu_131_03 then fell back to the slack QP on 40 %
+of the steps).  With the floor and collision rows they can still clash (two held feet touching
+each other): they are ``optional``, so a QP that fails drops them before it tries slack.
 
 ``h_i`` is the target height (reference: max(z_src, 0), snapped to 0 below 5 mm), ``a_i`` the anchor
 position fixed when the point entered the anchor set.  Reference weights, in this project's

@@ -16,8 +16,8 @@ One ``proxqp.dense.QP`` object is created per problem shape and REUSED across it
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
 constraints ran to the iteration limit on this machine), with the PrimalDualLDLT backend (ProxSuite's
 automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 steps PrimalDualLDLT
-took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The number of inequality rows is fixed
-(``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
+took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The number of
+inequality rows is fixed (``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
   0. without the ``optional`` rows (flag 4), when there are any;

@@ -108,8 +108,8 @@ class _PassState:
 
 #: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
 NO_SLIP_CONTACT = 0.01
-#: At most this many held points (2 QP rows each) per frame: the floor and collision rows take up
-#: to 128 + 2 x 64 of the QP's 256.
+#: At most this many held points (2 QP rows each) per frame.  Their rows are stacked after the floor
+#: and collision rows (up to 128 + 2 x 64, the QP's 256), so a full QP drops them, never a safety row.
 NO_SLIP_MAX_POINTS = 16
 
 
