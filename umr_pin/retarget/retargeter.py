@@ -372,7 +372,10 @@ class Retargeter:
         links the hull corners touching the floor at the warm start (``state.solver.data``), which a
         foot tilting about the held correspondence points would otherwise slide."""
         c, cst = self.settings.contacts, self.settings.constraints
-        held = NoSlipRows(self.points, anchored, start, tol, c.no_slip_points)
+        # half the budget for the correspondence points, shared evenly by their links (both feet)
+        per_link = lambda links: max(1, min(c.no_slip_points, NO_SLIP_MAX_POINTS // 2 // max(links, 1)))
+        links = np.unique(self.points.joint_ids[anchored])
+        held = NoSlipRows(self.points, anchored, start, tol, per_link(len(links)))
         out = [_first_points(held, NO_SLIP_MAX_POINTS)]
         room = NO_SLIP_MAX_POINTS - len(out[0].index)
         fp, data = self.floor_points, state.solver.data
@@ -383,7 +386,8 @@ class Retargeter:
             p = fp.positions(data, near)
             on = p[:, 2] < cst.z_floor + NO_SLIP_CONTACT
             if on.any():
-                out.append(_first_points(NoSlipRows(fp, near[on], p[on], tol, c.no_slip_points), room))
+                k = max(1, min(c.no_slip_points, room // len(np.unique(fp.joint_ids[near[on]]))))
+                out.append(_first_points(NoSlipRows(fp, near[on], p[on], tol, k), room))
         return out
 
     def _hold(self, state: _PassState) -> FrameResult:

@@ -118,8 +118,9 @@ class ContactSettings:
             4-5 cm above the other one (BVH bodies) had no anchor at all (Talos cmu_131_01: 9 of
             28 planted frames of the left foot, 0.28 m/s there); 0.05 took Talos 10.0 -> 6.3 cm/s on
             cmu_131_01, 12.4 -> 8.0 on cmu_131_03, G1 5.5 -> 4.6 and 3.6 -> 3.0, fidelity unchanged
-            (before the no-slip rows).  ``anchor_speed`` 0.1 / 0.15 / 0.3 gave the same on both clips; 0.3 pinned the
-            slowly sliding feet of the known-answer test clip (2.4 cm point error, 0.36 mm at 0.1).
+            (before the no-slip rows).  ``anchor_speed`` 0.1 / 0.15 / 0.3 gave the same on both
+            clips; 0.3 pinned the slowly sliding feet of the known-answer test clip (2.4 cm point
+            error, 0.36 mm at 0.1).
         anchor_speed: planted points move slower than this (m/s, scaled source, horizontal);
             ``inf`` disables the test (reference).
         anchor_drift: an anchor is renewed once its source point has moved this far (m,
@@ -131,11 +132,12 @@ class ContactSettings:
             are the only no-slip term).  Measured (planted sliding, anchor_height 0.05): Talos
             cmu_131_01 6.3 -> 3.7 cm/s, cmu_131_03 8.0 -> 3.8; G1 4.6 -> 4.3 and 3.0 -> 3.1; about
             5 % slower.  What remains is mostly lift-off / touch-down frames and the trajectory
-            filter (G1 cmu_131_01 without the filter: 2.8 cm/s).  At most 16 held points per frame;
-            a QP that cannot meet them with the floor and collision rows drops them first.
+            filter (G1 cmu_131_01 without the filter: 2.8 cm/s).  At most 16 held points per frame
+            (half for the correspondence points, half for the hull corners, shared evenly by the
+            links); a QP that cannot meet them with the floor and collision rows drops them first.
         no_slip_speed: that bound (m/s): a held point moves at most ``no_slip_speed / fps``
             horizontally from the previous frame's pose.
-        no_slip_points: at most this many held points per link.
+        no_slip_points: at most this many held points per link (fewer when many links are held).
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
