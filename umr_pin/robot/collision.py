@@ -213,6 +213,7 @@ class CollisionSet:
         for req in self.geometry_data.distanceRequests:
             req.enable_signed_distance = True
         self._pin_data = model.createData()
+        self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
         self._pair_index = self._pair_offset + np.flatnonzero(keep)
@@ -256,8 +257,7 @@ class CollisionSet:
 
     def _reference_filter(self, candidates: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Mask of candidate pairs kept: those separated by more than the margin at ``q``."""
-        pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
-                                     np.asarray(q, dtype=float))
+        self.update(q)
         keep = np.ones(len(candidates), dtype=bool)
         for k, (a, b) in enumerate(candidates):
             d = pin.computeDistance(self.geometry_model, self.geometry_data, self._pair_offset + k).min_distance
@@ -271,11 +271,16 @@ class CollisionSet:
         """Place every object at configuration ``q`` (nq,) (forward kinematics included)."""
         pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
                                      np.asarray(q, dtype=float))
+        self._spheres = None
 
     def world_spheres(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding spheres (centres (n, 3) world, radii (n,)) at the placements of the last :meth:`update`."""
-        H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
-        return np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3], self._radii
+        """Bounding spheres (centres (n, 3) world, radii (n,)) at the placements of the last :meth:`update`
+        (computed once per update: the floor and the self broad phases both read them)."""
+        if self._spheres is None:
+            H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
+            self._spheres = np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3]
+            self._spheres.flags.writeable = False
+        return self._spheres, self._radii
 
     def floor_candidates(self, floor_z: float = 0.0, threshold: float = np.inf) -> np.ndarray:
         """Objects whose bounding sphere reaches below ``floor_z + threshold`` (a broad phase; the
