@@ -71,6 +71,10 @@ def test_no_slip_rows_hold_xy_with_exact_jacobians_and_a_few_points_per_link(g1,
     at = NoSlipRows(points, np.arange(15), kin.positions, tol=0.001).rows(g1, data, q, kin)
     assert at.violation(np.zeros(g1.nv)) == 0.0
     assert len(NoSlipRows(points, np.zeros(0, np.int64), np.zeros((0, 3))).rows(g1, data, q, kin)) == 0
+    # the band test from placements: inside at the start, the largest x / y excess after a shift
+    pin.forwardKinematics(g1, data, q)
+    assert NoSlipRows(points, np.arange(15), kin.positions, tol=0.001).violation(data) == pytest.approx(-0.001, abs=1e-12)
+    assert block.violation(data) == pytest.approx(0.02 - 0.001, abs=1e-12)  # start is 2 cm off in y
 
 
 def test_no_slip_rows_hold_the_points_against_a_pull_in_the_solver(g1, rng):

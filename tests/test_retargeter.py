@@ -231,3 +231,37 @@ def test_hull_corners_find_the_lowest_point_of_the_geometry(scene, rng):
         exact = hp.world(robot.model, data, q)[:, 2].min()
         pin.forwardKinematics(robot.model, data, q)
         assert 0.0 <= scene.hull.positions(data)[:, 2].min() - exact < 2e-3
+
+
+def test_contact_lock_holds_a_creeping_foot_and_keeps_the_hard_rows(scene, sequential):
+    """A pose whose root creeps 2 mm per frame slides both feet at 6 cm/s; locking the points of one
+    foot keeps them within lock_speed x dt of the previous (locked) frame, frame after frame."""
+    rt, res = sequential
+    model, data = rt.model, rt.model.createData()
+    fps, n = 30.0, 8
+    Q = np.tile(res.qpos[5], (n, 1))
+    Q[:, 0] += 0.002 * np.arange(n)
+    pin.forwardKinematics(model, data, Q[0])
+    z = rt.points.positions(data)[:, 2]
+    foot = rt.points.joint_ids[int(np.argmin(z))]
+    idx = np.flatnonzero(rt.points.joint_ids == foot)
+    held = [np.zeros(0, np.int64)] + [idx] * (n - 1)
+    out, mask = rt.lock_contacts(Q, held, np.arange(n), fps)
+    assert not mask[0] and mask[1:].all()
+    tol = rt.settings.postprocess.lock_speed / fps
+    for t in range(1, n):
+        pin.forwardKinematics(model, data, out[t - 1])
+        rows = rt._no_slip(data, idx, rt.points.positions(data, idx), tol)  # the held subset, at t - 1
+        pin.forwardKinematics(model, data, out[t])
+        assert max(r.violation(data) for r in rows) <= 2e-5  # the unlocked creep is 2 mm per frame
+    P = []
+    for q in out:
+        pin.forwardKinematics(model, data, q)
+        P.append(rt.points.positions(data, idx))
+    step = np.abs(np.diff(np.array(P)[:, :, :2], axis=0)).max()
+    assert step < 0.25 * 0.002  # every point of the foot, held or not, moves far less than the creep
+    assert all(rt.violations(q) <= rt.settings.postprocess.project_tol for q in out)
+    assert out[-1, 0] - out[0, 0] > 0.005  # the root still moves: the legs absorb the creep
+    # a still pose is inside every band: nothing is re-solved
+    still, mask = rt.lock_contacts(np.tile(res.qpos[5], (n, 1)), held, np.arange(n), fps)
+    assert not mask.any() and np.array_equal(still, np.tile(res.qpos[5], (n, 1)))

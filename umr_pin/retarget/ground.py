@@ -134,6 +134,14 @@ class NoSlipRows:
         return ConstraintRows(A, gap - self.tol, gap + self.tol, "no_slip", ids=np.repeat(self.index, 2),
                               optional=True)
 
+    def violation(self, data: pin.Data) -> float:
+        """Largest excess (m) of a held point's x or y offset from ``start`` over ``tol``, from the
+        placements in ``data`` (run ``pin.forwardKinematics`` first); <= 0 inside the band."""
+        if not len(self.index):
+            return -self.tol
+        d = self.points.positions(data, self.index)[:, :2] - self.start[:, :2]
+        return float(np.abs(d).max()) - self.tol
+
 
 @dataclass
 class AnchorTracker:

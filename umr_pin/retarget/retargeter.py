@@ -21,7 +21,9 @@ Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state
 
 Bidirectional mode merges both passes with the Viterbi selection of :mod:`.dp` over the frame costs
 measured AFTER each frame's last step (continuity over joints and root).  Then the LQR filter
-(:mod:`.filter`, root orientation included) and a final projection: every frame where the filtered
+(:mod:`.filter`, root orientation included), the contact lock (:meth:`Retargeter.lock_contacts`:
+the feet the passes held with no-slip rows are held again, in time order, against the creep the
+filter adds) and a final projection: every frame where the filtered
 pose goes through the floor or into self-collision by more than ``postprocess.project_tol`` is
 re-solved as the minimum-change projection min ||q (-) q_filtered||^2 under the same hard rows
 (a few Gauss-Newton/QP iterations).  A per-frame vertical shift was rejected: it lifts the whole body
@@ -85,12 +87,16 @@ class PassResult:
         cost: (T,) mean squared residual row after each frame's last step.
         flags: (T,) int step flags.
         iterations: (T,) Gauss-Newton iterations run per frame.
+        held: (T,) per frame the correspondence points (indices into the selected points) whose
+            no-slip rows the frame's QP had (empty arrays where none): the contact lock after the
+            filter holds the same feet.
     """
 
     qpos: np.ndarray
     cost: np.ndarray
     flags: np.ndarray
     iterations: np.ndarray
+    held: list[np.ndarray]
 
 
 class _PassState:
@@ -104,6 +110,7 @@ class _PassState:
         self.q_prev2: np.ndarray | None = None
         self.prev_targets: np.ndarray | None = None      # (K, 3) point targets of the last solved frame
         self.prev_time: float | None = None              # its time (s)
+        self.held = np.zeros(0, dtype=np.int64)           # points under no-slip rows in the last frame
 
 
 #: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
@@ -111,6 +118,12 @@ NO_SLIP_CONTACT = 0.01
 #: At most this many held points (2 QP rows each) per frame.  Their rows are stacked after the floor
 #: and collision rows (up to 128 + 2 x 64, the QP's 256), so a full QP drops them, never a safety row.
 NO_SLIP_MAX_POINTS = 16
+
+
+#: The contact lock keeps a filtered frame whose held points leave their band by at most this (m).
+LOCK_SLACK = 1e-5
+#: Cost (1/m^2, against the keep cost of 1/rad^2) of the held points' heights in the contact lock.
+LOCK_HEIGHT_COST = 1e4
 
 
 def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
@@ -328,6 +341,7 @@ class Retargeter:
         if len(gm.index) and c.ground_cost > 0:
             blocks.append(GroundContact(pts, gm.index, gm.heights, gm.strength ** 2, c.ground_cost))
         no_slip = None
+        state.held = np.zeros(0, dtype=np.int64)
         if c.anchors and not first:
             kin0 = state.solver.kinematics(q_init, pts)
             anchor = state.anchors.update(gm.anchor_index, kin0.positions[gm.anchor_index],
@@ -335,7 +349,9 @@ class Retargeter:
             if len(gm.anchor_index) and c.anchor_cost > 0:
                 blocks.append(GroundAnchors(pts, gm.anchor_index, anchor, gm.anchor_strength ** 2, c.anchor_cost))
             if len(gm.anchor_index) and c.no_slip and dt is not None:
-                no_slip = self._no_slip(state, gm.anchor_index, kin0.positions[gm.anchor_index], c.no_slip_speed * dt)
+                no_slip = self._no_slip(state.solver.data, gm.anchor_index, kin0.positions[gm.anchor_index],
+                                        c.no_slip_speed * dt)
+                state.held = gm.anchor_index
         if self.mapper.enabled and c.self_cost > 0:
             sc = self.mapper(target_p)
             if len(sc):
@@ -367,10 +383,11 @@ class Retargeter:
         state.q_prev2, state.q_prev = state.q_prev, res.q
         return res
 
-    def _no_slip(self, state: _PassState, anchored: np.ndarray, start: np.ndarray, tol: float) -> list:
+    def _no_slip(self, data: pin.Data, anchored: np.ndarray, start: np.ndarray, tol: float) -> list:
         """The :class:`NoSlipRows` of a frame: the anchored correspondence points, and on each of their
-        links the hull corners touching the floor at the warm start (``state.solver.data``), which a
-        foot tilting about the held correspondence points would otherwise slide."""
+        links the hull corners touching the floor at the configuration whose kinematics ``data``
+        holds (the warm start), which a foot tilting about the held correspondence points would
+        otherwise slide."""
         c, cst = self.settings.contacts, self.settings.constraints
         # half the budget for the correspondence points, shared evenly by their links (both feet)
         per_link = lambda links: max(1, min(c.no_slip_points, NO_SLIP_MAX_POINTS // 2 // max(links, 1)))
@@ -378,7 +395,7 @@ class Retargeter:
         held = NoSlipRows(self.points, anchored, start, tol, per_link(len(links)))
         out = [_first_points(held, NO_SLIP_MAX_POINTS)]
         room = NO_SLIP_MAX_POINTS - len(out[0].index)
-        fp, data = self.floor_points, state.solver.data
+        fp = self.floor_points
         near = fp.below(data, cst.z_floor + NO_SLIP_CONTACT) if room > 0 else np.zeros(0, np.int64)
         if len(near):
             near = near[np.isin(fp.joint_ids[near], self.points.joint_ids[anchored])]
@@ -397,6 +414,7 @@ class Retargeter:
         does not steer the bidirectional selection."""
         log.warning("a source frame is invalid or has non-finite vertices; holding the previous pose (flag 1)")
         q = self._tpose.copy() if state.q_prev is None else state.q_prev.copy()
+        state.held = np.zeros(0, dtype=np.int64)
         if state.q_prev is not None:
             state.q_prev2, state.q_prev = state.q_prev, q
         return FrameResult(q, 0.0, FLAG_FALLBACK, 0, 0)
@@ -408,6 +426,7 @@ class Retargeter:
         Q = np.empty((T, self.model.nq))
         cost, flags, iters = np.empty(T), np.zeros(T, dtype=np.int64), np.zeros(T, dtype=np.int64)
         state = _PassState(self)
+        held: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * T
         fps = float(motion.fps)
         valid = None if getattr(motion, "valid", None) is None else np.asarray(motion.valid, dtype=bool)
         cs = self.settings.targets.chunk_size
@@ -421,17 +440,18 @@ class Retargeter:
                 else:
                     r = self._frame(state, tg, k, int(ids[row]), int(ids[row]) / fps)
                 Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
+                held[row] = state.held
             done += len(rows)
             if progress:
                 el = time.perf_counter() - t0
                 log.info("%s pass: %d/%d frames (%.0f fps)", "backward" if reverse else "forward", done, T,
                          done / max(el, 1e-9))
-        return PassResult(Q, cost, flags, iters)
+        return PassResult(Q, cost, flags, iters, held)
 
     # --------------------------------------------------------------------------- post-processing
-    def violations(self, q: np.ndarray, frame_id: int | None = None) -> float:
-        """Largest hard-row violation (m) at ``q``: floor (points, objects), self-collision, and with a
-        scene and its ``frame_id`` the scene penetration rows."""
+    def violations(self, q: np.ndarray, frame_id: int | None = None, self_collision: bool = True) -> float:
+        """Largest hard-row violation (m) at ``q``: floor (points, objects), self-collision (unless
+        ``self_collision`` is False), and with a scene and its ``frame_id`` the scene penetration rows."""
         cst = self.settings.constraints
         worst = 0.0
         data = self._vdata
@@ -454,7 +474,7 @@ class Retargeter:
                 if len(near):
                     f = cs.floor_distances(q, floor_z=cst.z_floor, update=False, objects=near)
                     worst = max(worst, cst.floor_margin - float(f.phi.min()))
-            if cst.self_collision:
+            if cst.self_collision and self_collision:
                 sd = cs.self_distances(q, threshold=0.0, update=False)
                 if len(sd.phi):
                     worst = max(worst, cst.self_margin - float(sd.phi.min()))
@@ -487,6 +507,61 @@ class Retargeter:
             out[t] = res.q
         if mask.any():
             log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
+        return out, mask
+
+    def lock_contacts(self, qpos: np.ndarray, held: list[np.ndarray], frame_ids: np.ndarray,
+                      fps: float) -> tuple[np.ndarray, np.ndarray]:
+        """Hold the planted feet of a filtered trajectory ``qpos`` (T, nq); returns (qpos, mask).
+
+        The filter smooths every column and so lets a planted foot creep (G1, CMU 131_01: 2.8 cm/s
+        planted sliding before the filter, 4.3 after).  Frame by frame, in time order, each frame
+        t >= 1 whose pass held points ``held[t]`` (indices into the selected points, see
+        :class:`PassResult`) gets the same :class:`NoSlipRows` as in the pass (those points and
+        their links' floor-touching hull corners), now around their positions at the FINAL frame
+        t - 1, with the half-width ``postprocess.lock_speed`` x dt.  Frames already inside the band
+        are kept; the others are re-solved as the minimum-change projection
+
+            min ||q (-) q_filtered||^2_W + c sum_i (z_i(q) - z_i(q_filtered))^2
+
+        (W the DoF weights, c = LOCK_HEIGHT_COST on the held points' heights: restoring x, y alone
+        moved them up and down, 0.5 m/s vertically on Talos, CMU 131_01, which ends a contact)
+        under those rows and every hard row of the pass.  Where they cannot all hold, the QP drops
+        the optional no-slip rows (as in the pass): the frame keeps its filtered feet and the next
+        frame locks to them, so a lock never drags a foot far behind the filtered trajectory.
+
+        Measured and not kept: a QP of the no-slip rows alone followed by the plain projection (the
+        projection moved the locked feet again: Talos CMU 131_01 4.5 cm/s instead of 2.7), and a
+        soft least-change solve without a QP (it has no such release: the lock lagged the filtered
+        pose by up to 40 cm on simple_humanoid).  ``frame_ids`` (T,) and ``fps`` give each frame's
+        dt (and its scene rows).
+        """
+        pp = self.settings.postprocess
+        out = np.array(qpos, dtype=float, copy=True)
+        mask = np.zeros(len(out), dtype=bool)
+        solver = FrameSolver(self.model, self.limits, self.settings.solver)
+        data_prev, data = self.model.createData(), self.model.createData()
+        for t in range(1, len(out)):
+            idx = held[t]
+            if not len(idx):
+                continue
+            tol = pp.lock_speed * abs(float(frame_ids[t] - frame_ids[t - 1])) / fps
+            pin.forwardKinematics(self.model, data_prev, out[t - 1])
+            rows = self._no_slip(data_prev, idx, self.points.positions(data_prev, idx), tol)
+            pin.forwardKinematics(self.model, data, out[t])
+            if max(r.violation(data) for r in rows) <= LOCK_SLACK:
+                continue
+            mask[t] = True
+            keep = [VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)]
+            keep += [GroundContact(r.points, r.index, r.points.positions(data, r.index)[:, 2], 1.0, LOCK_HEIGHT_COST)
+                     for r in rows if len(r.index)]
+            fid = int(frame_ids[t])
+            for block in self._cached_constraints:  # the geometry queried once per frame
+                block.reset()
+            hard = list(self._cached_constraints) + self._scene_constraints(fid) + rows
+            # points=None: no block reads the selected points' shared kinematics
+            out[t] = solver.solve(out[t], keep, hard, points=None, iters=pp.project_iters).q
+        if mask.any():
+            log.info("contact lock re-solved %d of %d frames", int(mask.sum()), len(out))
         return out, mask
 
     # -------------------------------------------------------------------------------------- API
@@ -531,6 +606,11 @@ class Retargeter:
             Q, cost, flags = fwd.qpos, fwd.cost, fwd.flags
         if st.postprocess.filter and len(Q) > 3:
             Q = filter_trajectory(self.model, Q, st.filter, self.limits)
+            if st.postprocess.contact_lock:
+                held = fwd.held if st.mode != "bidirectional" else \
+                    [b if c else f for f, b, c in zip(fwd.held, bwd.held, dp.choice)]
+                Q, locked = self.lock_contacts(Q, held, ids, float(motion.fps))
+                extras["locked"] = locked
         if st.postprocess.project:
             Q, projected = self.project(Q, ids)
             extras["projected"] = projected

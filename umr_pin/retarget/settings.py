@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import tomllib
 import typing
@@ -233,13 +234,25 @@ class PostprocessSettings:
         project: re-solve the frames the filter pushed through the floor / into self-collision
             (a minimum-change projection under the hard rows).
         project_tol: violation (m) that triggers the re-solve of a frame.
-        project_iters: Gauss-Newton iterations of one re-solve.
+        project_iters: Gauss-Newton iterations of one re-solve (projection and contact lock).
+        contact_lock: after the filter, hold the feet the passes held with no-slip rows
+            (:meth:`~umr_pin.retarget.retargeter.Retargeter.lock_contacts`).
+        lock_speed: horizontal speed bound (m/s) of those held points in the contact lock.
     """
 
     filter: bool = True
     project: bool = True
     project_tol: float = 5e-4
     project_iters: int = 3
+    contact_lock: bool = True
+    lock_speed: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lock_speed) and self.lock_speed >= 0):
+            raise ConfigError(f"postprocess.lock_speed must be finite and >= 0, got {self.lock_speed}")
+        if not (self.project_tol >= 0 and self.project_iters >= 1):
+            raise ConfigError(f"postprocess: project_tol >= 0 and project_iters >= 1 are required, got "
+                              f"{self.project_tol}, {self.project_iters}")
 
 
 def _default_solver() -> SolverSettings:
