@@ -132,8 +132,11 @@ def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
         return rows
     return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], rows.tol, rows.per_link)
 
-#: At most this many hull vertices per link join the floor-clearance points.
-FLOOR_HULL_POINTS_PER_LINK = 128
+#: At most this many hull vertices per link join the floor-clearance points.  256: with 128 the
+#: subsample missed the lowest hull vertex by up to 3.1 mm on Romeo (its ankle links' hulls have 204
+#: vertices; 300 random poses; 0.9 mm with 256, and Romeo cmu_131_01 floor penetration 2.5 -> 0.3 mm
+#: once the contact lock held a tilted foot), at no measurable cost (Romeo demo 42 vs 44 frames/s).
+FLOOR_HULL_POINTS_PER_LINK = 256
 
 
 def link_hull_corners(robot, per_link: int = FLOOR_HULL_POINTS_PER_LINK) -> BoundPoints:
