@@ -9,6 +9,7 @@ from scipy.optimize import lsq_linear, minimize
 from umr_pin.errors import ConfigError
 from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.qp import (
+    WORKING_SET_SIZES,
     FLAG_FALLBACK,
     FLAG_RELAXED,
     FLAG_TRUST_REGION,
@@ -78,15 +79,40 @@ def test_trust_region_is_the_lm_solution(rng):
 
 
 def test_solver_reuse_gives_cold_answers(rng):
-    qp = StepQP(NV, settings=QPSettings(max_rows=16))
+    full = QPSettings(max_rows=16, working_set=False)
+    qp = StepQP(NV, settings=full)
     lb, ub = -0.2 * np.ones(NV), 0.2 * np.ones(NV)
     for _ in range(5):
         r, J = problem(rng, scale=0.5)
         rows = [ConstraintRows(rng.normal(size=(3, NV)), np.full(3, -0.05), np.full(3, np.inf), "f")]
         warm = qp.solve(r, J, lb, ub, rows)
-        cold = StepQP(NV, settings=QPSettings(max_rows=16)).solve(r, J, lb, ub, rows)
+        cold = StepQP(NV, settings=full).solve(r, J, lb, ub, rows)
         np.testing.assert_allclose(warm.dq, cold.dq, atol=1e-5)
     assert len(qp._solvers) == 1  # one ProxSuite object for the fixed shape
+
+
+def test_working_set_gives_the_full_qp_answer_with_fewer_rows(rng):
+    """A sequence of related problems (rows keep their names and ids, as floor rows from frame to
+    frame): the working-set solves equal cold solves over every row, and run smaller QPs."""
+    ws = StepQP(NV, settings=QPSettings(max_rows=200, trust_radius=np.inf))  # no lambda search: exact answers
+    C0 = rng.normal(size=(150, NV))
+    sizes = set()
+    for k in range(6):
+        r, J = problem(rng, scale=2.0)
+        C = C0 + 0.05 * rng.normal(size=C0.shape)
+        rows = [ConstraintRows(C[:100], np.full(100, -0.05), np.full(100, np.inf), "floor", ids=np.arange(100)),
+                ConstraintRows(C[100:], np.full(50, -np.inf), np.full(50, 0.08), "pairs", ids=np.arange(50) + 7)]
+        got = ws.solve(r, J, -0.3 * np.ones(NV), 0.3 * np.ones(NV), rows)
+        ref = StepQP(NV, settings=QPSettings(max_rows=200, trust_radius=np.inf, working_set=False)).solve(
+            r, J, -0.3 * np.ones(NV), 0.3 * np.ones(NV), rows)
+        np.testing.assert_allclose(got.dq, ref.dq, atol=1e-5)
+        assert got.flags == ref.flags and max(b.violation(got.dq) for b in rows) <= 1e-6
+        active = sum(int(np.sum(np.isclose(b.A @ got.dq, b.lower, atol=1e-7) | np.isclose(b.A @ got.dq, b.upper,
+                                                                                             atol=1e-7)))
+                     for b in rows)
+        assert active >= 1  # the rows matter: the unconstrained step violates some
+        sizes |= {n_in for _, n_in in ws._solvers}
+    assert min(sizes) < 150 and all(n in (*WORKING_SET_SIZES, 200) for n in sizes)
 
 
 def test_infeasible_rows_fall_back_to_slack(rng):
@@ -197,3 +223,16 @@ def test_trust_region_with_rows_matches_the_cone_problem(rng):
     # within the 0.5 % boundary tolerance the objective is the cone optimum's
     assert f(res.dq) <= f(ref) + 0.005 * abs(f(ref))
     np.testing.assert_allclose(res.dq, ref, atol=2e-3)
+
+
+def test_multiplier_signs_against_infinite_bounds_are_caught():
+    from umr_pin.retarget.qp import _signs_agree
+
+    inf = np.inf
+    lo, up = np.array([0.0, -inf]), np.array([inf, 1.0])
+    lb, ub = np.array([-1.0]), np.array([inf])
+    assert _signs_agree(np.array([-2.0, 3.0, -0.5]), lo, up, lb, ub)  # each pushes against a finite bound
+    assert not _signs_agree(np.array([2.0, 3.0, 0.0]), lo, up, lb, ub)  # row 0 pushes against +inf
+    assert not _signs_agree(np.array([0.0, -3.0, 0.0]), lo, up, lb, ub)  # row 1 against -inf
+    assert not _signs_agree(np.array([0.0, 0.0, 1.0]), lo, up, lb, ub)  # the box entry against +inf
+    assert _signs_agree(np.array([1e-9, 0.0, 0.0]), lo, up, lb, ub)  # below the relative tolerance

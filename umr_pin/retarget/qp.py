@@ -16,8 +16,12 @@ One ``proxqp.dense.QP`` object is created per problem shape and REUSED across it
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
 constraints ran to the iteration limit on this machine), with the PrimalDualLDLT backend (ProxSuite's
 automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 steps PrimalDualLDLT
-took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The number of
-inequality rows is fixed (``max_rows``); unused rows are padded as ``-inf <= 0 dq <= inf``.
+took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The rows go to the
+solver through a working set (``working_set``, :meth:`StepQP._working_set`): only the rows a
+solve finds violated or active, padded to one of a few fixed sizes (``-inf <= 0 dq <= inf``), each
+size one reused object; without it every solve has ``max_rows`` rows.  One-sided rows are stacked
+as lower bounds, and a warm solve whose multipliers push against an infinite bound is redone cold
+(:func:`_signs_agree`: ProxSuite can keep such a multiplier and report "solved" off the minimiser).
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
   0. without the ``optional`` rows (flag 4), when there are any;
@@ -45,6 +49,15 @@ log = logging.getLogger(__name__)
 FLAG_FALLBACK = 1
 FLAG_TRUST_REGION = 2
 FLAG_RELAXED = 4
+
+#: Row counts of the working-set solver objects (the last one is ``max_rows``).
+WORKING_SET_SIZES = (0, 8, 16, 32, 64, 128)
+
+#: A working-set row this close to its bound (m or rad) at the solution starts the next problem's set.
+WORKING_SET_NEAR = 1e-4
+
+#: Largest multiplier tolerated against an infinite bound, relative to the largest multiplier.
+DUAL_SIGN_TOL = 1e-6
 
 #: Reference damping mu.
 DAMPING = 0.01
@@ -74,6 +87,8 @@ class QPSettings:
             (0.23 vs 0.33 ms median on a recorded G1 sequence).  The cold retry of a failed solve
             always equilibrates.
         feasibility_tol: largest constraint violation accepted from a "solved" QP.
+        working_set: solve over the rows a working-set loop finds active instead of all rows
+            (:meth:`StepQP._working_set`; same minimiser, fewer rows per solve).
     """
 
     damping: float = DAMPING
@@ -88,6 +103,7 @@ class QPSettings:
     max_iter_in: int = 100
     preconditioner: bool = False
     feasibility_tol: float = 1e-5
+    working_set: bool = True
 
     def __post_init__(self) -> None:
         for name in ("damping", "trust_tol", "slack_cost", "fallback_trust_scale", "eps_abs", "feasibility_tol"):
@@ -144,9 +160,10 @@ class _Solver:
         self.initialised = False
 
     def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
-        """Warm-started solve; a failed warm solve is retried once on a fresh, equilibrated object."""
+        """Warm-started solve; a failed warm solve (or one whose multipliers have the wrong sign,
+        :func:`_signs_agree`) is retried once on a fresh, equilibrated object."""
         warm = self.initialised
-        x, status, ok = self._run(H, g, C, lo, up, lb, ub, self.settings.preconditioner)
+        x, status, ok = self._run(H, g, C, lo, up, lb, ub, self.settings.preconditioner, check_signs=warm)
         self.stats["solves"] += 1
         if not ok and warm:
             self.stats["warm_failures"] += 1
@@ -155,19 +172,24 @@ class _Solver:
             x, status, ok = self._run(H, g, C, lo, up, lb, ub, True)
         return x, status, ok
 
-    def _run(self, H, g, C, lo, up, lb, ub, precondition: bool) -> tuple[np.ndarray, str, bool]:
+    def _run(self, H, g, C, lo, up, lb, ub, precondition: bool,
+             check_signs: bool = False) -> tuple[np.ndarray, str, bool]:
         if not self.initialised:
             self.qp.init(H, g, None, None, C, lo, up, lb, ub, compute_preconditioner=precondition)
             self.initialised = True
         else:
             self.qp.update(H, g, None, None, C, lo, up, lb, ub)
         self.qp.solve()
-        status = self.qp.results.info.status
+        out = self.qp.results.info.status
+        status = out.name
         x = np.array(self.qp.results.x, dtype=float)
-        ok = status == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
+        ok = out == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
+        if ok and check_signs and not _signs_agree(self.qp.results.z, lo, up, lb, ub):
+            ok, status = False, "PROXQP_SOLVED with a multiplier against an infinite bound"
+            self.stats["sign_failures"] += 1
         if not ok:
             self._fresh()  # a failed run poisons the warm start of the next call
-        return x, status.name, ok
+        return x, status, ok
 
 
 class StepQP:
@@ -197,8 +219,12 @@ class StepQP:
         self.trust_mask = mask
         self._solvers: dict[tuple[int, int], _Solver] = {}
         self._last_lam = 0.0  # trust-region lambda of the last call: the next call's first guess
+        self._ws_hint: np.ndarray | None = None  # working set of the last solve of this problem
+        self._ws_keys = np.zeros(0, dtype=np.int64)  # and the keys of its rows
+        self._keys = np.zeros(0, dtype=np.int64)  # (block name code << 32) + row id of the stacked rows
+        self._row_names: dict[str, int] = {}
         #: diagnostics: QP solves run and warm solves that failed (and were retried cold)
-        self.stats = {"solves": 0, "warm_failures": 0}
+        self.stats = {"solves": 0, "warm_failures": 0, "sign_failures": 0}
 
     # --- assembly -----------------------------------------------------------------------------
     def _solver(self, n: int, n_in: int) -> _Solver:
@@ -217,6 +243,7 @@ class StepQP:
         up = np.full(m, np.inf)
         relax = np.zeros(m, dtype=bool)
         optional = np.zeros(m, dtype=bool)
+        keys = np.full(m, -1, dtype=np.int64)
         k = 0
         for block in rows:
             if block.A.shape[1:] != (self.nv,):
@@ -230,7 +257,19 @@ class StepQP:
             up[k:k + take] = block.upper[:take]
             relax[k:k + take] = block.relaxable
             optional[k:k + take] = block.optional
+            code = self._row_names.setdefault(block.name, len(self._row_names))
+            ids = np.arange(take) if block.ids is None else np.asarray(block.ids[:take], dtype=np.int64)
+            keys[k:k + take] = (code << 32) + ids
             k += take
+        # every one-sided row as a lower bound (C dq <= up  ->  -C dq >= -up): a solver slot then
+        # never changes the side of its bound from one problem to the next.  A warm start that
+        # carried a row's multiplier to a row bounded on the other side (its bound there infinite)
+        # kept it with the wrong sign, and ProxSuite returned "solved" steps up to 1e-3 rad off the
+        # minimiser (objective up to 4.5e-4 too high) on a test sequence
+        flip = np.isinf(lo) & np.isfinite(up)
+        C[flip] *= -1.0
+        lo[flip], up[flip] = -up[flip], np.inf
+        self._keys = keys
         return C, lo, up, relax, k, optional
 
     # --- solving -----------------------------------------------------------------------------
@@ -249,6 +288,9 @@ class StepQP:
         g = J.T @ r
         C, lo, up, relax, k, optional = self._stack_rows(rows)
         eta = self.settings.trust_radius
+        # a new problem: its working set starts from the rows (block name, row id) that ended in
+        # the last working set (the next iteration or frame of a pass has mostly the same ones)
+        self._ws_hint = np.flatnonzero(np.isin(self._keys, self._ws_keys) & (self._keys >= 0))
 
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
         if res is not None:
@@ -282,7 +324,10 @@ class StepQP:
         Hl = H.copy()
         Hl[np.diag_indices(nv)] += lam * self.trust_mask
         if slack is None:
-            x, status, ok = self._solver(nv, len(lo)).solve(Hl, g, C, lo, up, lb, ub)
+            if self.settings.working_set:
+                x, status, ok = self._working_set(Hl, g, C, lo, up, lb, ub)
+            else:
+                x, status, ok = self._solver(nv, len(lo)).solve(Hl, g, C, lo, up, lb, ub)
             if ok:
                 ok = _violation(C, lo, up, x) <= self.settings.feasibility_tol and \
                     _box_violation(lb, ub, x) <= self.settings.feasibility_tol
@@ -303,6 +348,43 @@ class StepQP:
             ok = _violation(Cs, lo, up, x) <= self.settings.feasibility_tol and \
                 _box_violation(lbs, ubs, x) <= self.settings.feasibility_tol
         return x[:nv], x[nv:][slack], status, ok
+
+    def _working_set(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
+        """The QP over the rows that matter: solve with the working set W (box always on), add every
+        row the solution violates (by more than ``eps_abs``), repeat.  W starts from the rows of
+        the previous call of the same :meth:`solve` (the trust-region search and the fallbacks
+        repeat one problem) and is padded to the next of :data:`WORKING_SET_SIZES` so that a few
+        reusable, warm-started solver objects serve every size.
+
+        Exact: when the minimiser over W satisfies the other rows it minimises the full problem
+        (the cost is strictly convex, so the KKT point is unique).  On the G1 demo about 210 rows
+        are stacked per step and median 5 (at most 32) are active at the optimum; 1.4 ProxSuite
+        runs per step, mostly with 8-32 rows; Stage II 98-100 instead of 79-82 frames/s (both with
+        the multiplier sign check).
+        """
+        tol = self.settings.eps_abs
+        finite = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
+        W = self._ws_hint[np.isin(self._ws_hint, finite)] if self._ws_hint is not None else finite[:0]
+        Cf, lof, upf = C[finite], lo[finite], up[finite]
+        sizes = [m for m in WORKING_SET_SIZES if m < len(lo)] + [len(lo)]
+        while True:
+            m = next(k for k in sizes if k >= len(W))
+            Cw = np.zeros((m, self.nv))
+            low, upw = np.full(m, -np.inf), np.full(m, np.inf)
+            Cw[:len(W)], low[:len(W)], upw[:len(W)] = C[W], lo[W], up[W]
+            x, status, ok = self._solver(self.nv, m).solve(H, g, Cw, low, upw, lb, ub)
+            if not ok:
+                return x, status, ok
+            Cx = Cf @ x
+            bad = finite[(lof - Cx > tol) | (Cx - upf > tol)]
+            bad = bad[~np.isin(bad, W)]
+            if not len(bad) or len(W) >= len(lo):
+                # the next problem starts from the rows active here (slack < WORKING_SET_NEAR)
+                cw = C[W] @ x
+                near = (cw - lo[W] < WORKING_SET_NEAR) | (up[W] - cw < WORKING_SET_NEAR)
+                self._ws_hint, self._ws_keys = W, self._keys[W[near]]
+                return x, status, ok
+            W = np.concatenate([W, bad])
 
     def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack) -> StepResult | None:
         """The LM search on lambda; ``None`` when a solve fails."""
@@ -357,6 +439,21 @@ class StepQP:
         if slack is None:
             self._last_lam = float(lam_hi)
         return StepResult(best[0], FLAG_TRUST_REGION, float(lam_hi), solves, best[2], best[1])
+
+
+def _signs_agree(z, lo, up, lb, ub, tol: float = DUAL_SIGN_TOL) -> bool:
+    """Whether the multipliers ``z`` (rows, then box) push only against finite bounds.
+
+    ProxSuite's convention: z < 0 at an active lower bound, z > 0 at an active upper bound.  A warm
+    start that hands a row the multiplier of a row bounded on the other side can end "solved" with
+    that multiplier kept (one iteration, small residuals) at a point that is not the minimiser: up
+    to 1e-3 rad off, objective 4.5e-4 too high, on a test sequence of related problems.
+    """
+    z = np.asarray(z, dtype=float)
+    lower = np.concatenate([lo, lb])
+    upper = np.concatenate([up, ub])
+    tol = tol * max(1.0, float(np.abs(z).max(initial=0.0)))
+    return not bool(np.any((z > tol) & np.isinf(upper)) or np.any((z < -tol) & np.isinf(lower)))
 
 
 def _with_flags(res: StepResult, flags: int) -> StepResult:
