@@ -316,7 +316,8 @@ def _split_targets():
             (smod, "stack_residuals", "assembly"), (StepQP, "solve", "qp"), (FloorCollision, "rows", "collision"),
             (SelfCollision, "rows", "collision"), (FloorPoints, "rows", "floor_points"),
             (TargetMap, "chunk", "targets"), (rmod, "ground_map", "contacts"), (SelfContactMapper, "__call__", "contacts"),
-            (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection")]
+            (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection"),
+            (Retargeter, "lock_contacts", "contact_lock")]
 
 
 def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True,

@@ -562,7 +562,7 @@ class Retargeter:
                 block.reset()
             hard = list(self._cached_constraints) + self._scene_constraints(fid) + rows
             # points=None: no block reads the selected points' shared kinematics
-            out[t] = solver.solve(out[t], keep, hard, points=None, iters=pp.project_iters).q
+            out[t] = solver.solve(out[t], keep, hard, points=None, iters=pp.lock_iters).q
         if mask.any():
             log.info("contact lock re-solved %d of %d frames", int(mask.sum()), len(out))
         return out, mask

@@ -234,10 +234,14 @@ class PostprocessSettings:
         project: re-solve the frames the filter pushed through the floor / into self-collision
             (a minimum-change projection under the hard rows).
         project_tol: violation (m) that triggers the re-solve of a frame.
-        project_iters: Gauss-Newton iterations of one re-solve (projection and contact lock).
+        project_iters: Gauss-Newton iterations of one projection re-solve.
         contact_lock: after the filter, hold the feet the passes held with no-slip rows
             (:meth:`~umr_pin.retarget.retargeter.Retargeter.lock_contacts`).
         lock_speed: horizontal speed bound (m/s) of those held points in the contact lock.
+        lock_iters: Gauss-Newton iterations of one contact-lock re-solve.  1: the filtered pose is
+            millimetres from the locked one; measured against 3 (G1 demo and cmu_131_03, Talos
+            cmu_131_01, simple_humanoid cmu_131_03): planted sliding 0.52 / 3.09 / 2.79 / 3.16 vs
+            0.53 / 3.06 / 2.67 / 3.11 cm/s, the same contacts and floor, the lock a third cheaper.
     """
 
     filter: bool = True
@@ -246,13 +250,14 @@ class PostprocessSettings:
     project_iters: int = 3
     contact_lock: bool = True
     lock_speed: float = 0.01
+    lock_iters: int = 1
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lock_speed) and self.lock_speed >= 0):
             raise ConfigError(f"postprocess.lock_speed must be finite and >= 0, got {self.lock_speed}")
-        if not (self.project_tol >= 0 and self.project_iters >= 1):
-            raise ConfigError(f"postprocess: project_tol >= 0 and project_iters >= 1 are required, got "
-                              f"{self.project_tol}, {self.project_iters}")
+        if not (self.project_tol >= 0 and self.project_iters >= 1 and self.lock_iters >= 1):
+            raise ConfigError(f"postprocess: project_tol >= 0, project_iters >= 1 and lock_iters >= 1 are "
+                              f"required, got {self.project_tol}, {self.project_iters}, {self.lock_iters}")
 
 
 def _default_solver() -> SolverSettings:
