@@ -32,6 +32,10 @@ distances read only the links near the floor: -> 117), the self-contact map on i
 (1.4 -> 0.7 ms per frame); the hard no-slip rows then cost about 5 %: ``scripts/bench.py`` measured
 98 frames/s sequential, 47 bidirectional.
 
+2026-12-17, evening: the contact lock after the filter (about 15 % of the run) and the QP's
+working set (of ~210 rows median 5 active; 79-82 -> 98-100 frames/s without the lock):
+``scripts/bench.py`` measured 84 frames/s sequential, 41 bidirectional.
+
 The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
 work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
