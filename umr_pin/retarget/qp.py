@@ -19,9 +19,9 @@ automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 
 took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The rows go to the
 solver through a working set (``working_set``, :meth:`StepQP._working_set`): only the rows a
 solve finds violated or active, padded to one of a few fixed sizes (``-inf <= 0 dq <= inf``), each
-size one reused object; without it every solve has ``max_rows`` rows.  One-sided rows are stacked
-as lower bounds, and a warm solve whose multipliers push against an infinite bound is redone cold
-(:func:`_signs_agree`: ProxSuite can keep such a multiplier and report "solved" off the minimiser).
+size one reused object; without it every solve has ``max_rows`` rows.  A warm solve whose
+multipliers push against an infinite bound is redone cold (:func:`_signs_agree`: ProxSuite can keep
+such a multiplier and report "solved" off the minimiser).
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
   0. without the ``optional`` rows (flag 4), when there are any;
@@ -261,14 +261,6 @@ class StepQP:
             ids = np.arange(take) if block.ids is None else np.asarray(block.ids[:take], dtype=np.int64)
             keys[k:k + take] = (code << 32) + ids
             k += take
-        # every one-sided row as a lower bound (C dq <= up  ->  -C dq >= -up): a solver slot then
-        # never changes the side of its bound from one problem to the next.  A warm start that
-        # carried a row's multiplier to a row bounded on the other side (its bound there infinite)
-        # kept it with the wrong sign, and ProxSuite returned "solved" steps up to 1e-3 rad off the
-        # minimiser (objective up to 4.5e-4 too high) on a test sequence
-        flip = np.isinf(lo) & np.isfinite(up)
-        C[flip] *= -1.0
-        lo[flip], up[flip] = -up[flip], np.inf
         self._keys = keys
         return C, lo, up, relax, k, optional
 
