@@ -452,9 +452,9 @@ class Retargeter:
         return PassResult(Q, cost, flags, iters, held)
 
     # --------------------------------------------------------------------------- post-processing
-    def violations(self, q: np.ndarray, frame_id: int | None = None, self_collision: bool = True) -> float:
-        """Largest hard-row violation (m) at ``q``: floor (points, objects), self-collision (unless
-        ``self_collision`` is False), and with a scene and its ``frame_id`` the scene penetration rows."""
+    def violations(self, q: np.ndarray, frame_id: int | None = None) -> float:
+        """Largest hard-row violation (m) at ``q``: floor (points, objects), self-collision, and with a
+        scene and its ``frame_id`` the scene penetration rows."""
         cst = self.settings.constraints
         worst = 0.0
         data = self._vdata
@@ -477,7 +477,7 @@ class Retargeter:
                 if len(near):
                     f = cs.floor_distances(q, floor_z=cst.z_floor, update=False, objects=near)
                     worst = max(worst, cst.floor_margin - float(f.phi.min()))
-            if cst.self_collision and self_collision:
+            if cst.self_collision:
                 sd = cs.self_distances(q, threshold=0.0, update=False)
                 if len(sd.phi):
                     worst = max(worst, cst.self_margin - float(sd.phi.min()))
