@@ -317,7 +317,7 @@ def _split_targets():
     from umr_pin.retarget.targets import TargetMap
 
     return [(BoundPoints, "evaluate", "fk_jacobians"), (BoundPoints, "positions", "fk_jacobians"),
-            (smod, "stack_residuals", "assembly"), (StepQP, "solve", "qp"), (FloorCollision, "rows", "collision"),
+            (smod, "normal_equations", "assembly"), (StepQP, "solve", "qp"), (FloorCollision, "rows", "collision"),
             (SelfCollision, "rows", "collision"), (FloorPoints, "rows", "floor_points"),
             (TargetMap, "chunk", "targets"), (rmod, "ground_map", "contacts"), (SelfContactMapper, "__call__", "contacts"),
             (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection"),

@@ -77,6 +77,23 @@ def test_no_slip_rows_hold_xy_with_exact_jacobians_and_a_few_points_per_link(g1,
     assert block.violation(data) == pytest.approx(0.02 - 0.001, abs=1e-12)  # start is 2 cm off in y
 
 
+def test_no_slip_spread_memo_gives_the_same_points(rng):
+    jid = np.array([5] * 12 + [9] * 7)
+    points = BoundPoints(jid, rng.normal(size=(19, 3)) * 0.1, rng.normal(size=(19, 3)))
+    start = rng.normal(size=(19, 3))
+    memo: dict = {}
+    plain = NoSlipRows(points, np.arange(19), start, per_link=4)
+    first = NoSlipRows(points, np.arange(19), start, per_link=4, memo=memo)
+    assert len(memo) == 2  # one spread per link with more than per_link points
+    again = NoSlipRows(points, np.arange(19), start + 1.0, per_link=4, memo=memo)
+    np.testing.assert_array_equal(first.index, plain.index)
+    np.testing.assert_array_equal(again.index, plain.index)
+    np.testing.assert_array_equal(again.start, start[plain.index] + 1.0)
+    other = NoSlipRows(points, np.arange(1, 19), start[1:], per_link=4, memo=memo)  # another held set
+    np.testing.assert_array_equal(other.index, NoSlipRows(points, np.arange(1, 19), start[1:], per_link=4).index)
+    assert len(memo) == 3
+
+
 def test_no_slip_rows_hold_the_points_against_a_pull_in_the_solver(g1, rng):
     from umr_pin.retarget.step import FrameSolver
     from umr_pin.retarget.tracking import PointTracking

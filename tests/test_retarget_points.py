@@ -87,6 +87,18 @@ def test_finite_differences_through_integrate(g1, rng, fd_jacobian):
     np.testing.assert_allclose(Jn_sub, kin.Jn[[3, 7]], atol=1e-14)
 
 
+def test_heights_and_subsets_match_the_positions(g1, rng):
+    data = g1.createData()
+    bp = random_points(g1, 80, rng)
+    kin = bp.evaluate(g1, data, random_q(g1, rng))
+    np.testing.assert_allclose(bp.heights(data), kin.positions[:, 2], atol=1e-13)
+    idx = np.array([70, 3, 3, 41, 12])  # unsorted, repeated: the subset path renumbers its joints
+    np.testing.assert_allclose(bp.heights(data, idx), kin.positions[idx, 2], atol=1e-13)
+    np.testing.assert_allclose(bp.positions(data, idx), kin.positions[idx], atol=1e-13)
+    np.testing.assert_allclose(bp.normals(data, idx), kin.normals[idx], atol=1e-13)
+    assert bp.heights(data, np.zeros(0, dtype=np.int64)).shape == (0,)
+
+
 def test_world_point_jacobians_equal_bound_point_jacobians(g1, rng):
     data = g1.createData()
     bp = random_points(g1, 20, rng)

@@ -49,6 +49,18 @@ def test_recovers_a_known_pose(g1, scene):
     assert again.iterations == 1 and np.linalg.norm(pin.difference(g1, res.q, again.q)) < 1e-4
 
 
+def test_final_cost_off_returns_the_same_pose(g1, scene):
+    points, lim, q_true = scene
+    kin = points.evaluate(g1, g1.createData(), q_true)
+    blocks = [PointTracking(points, np.arange(len(points)), kin.positions, cost=10.0)]
+    q0 = pin.neutral(g1)
+    q0[2] = 0.8
+    full = FrameSolver(g1, lim).solve(q0, blocks, points=points, iters=2)
+    short = FrameSolver(g1, lim).solve(q0, blocks, points=points, iters=2, final_cost=False)
+    np.testing.assert_allclose(short.q, full.q, atol=1e-12)  # numpy reductions may differ in the last bit
+    assert short.iterations == full.iterations == 2 and np.isnan(short.cost) and np.isfinite(full.cost)
+
+
 def test_floor_and_limits_hold(g1, scene):
     points, lim, q_true = scene
     data = g1.createData()

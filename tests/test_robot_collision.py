@@ -119,6 +119,32 @@ def test_self_distances_agree_with_brute_force(g1, g1_set, rng):
     assert seen_pos > 0 and seen_neg > 0
 
 
+def test_distance_bound_skips_only_far_pairs(g1, g1_set, rng):
+    """The bound from the last computed distance never hides a pair closer than the threshold, and
+    it does skip pairs on a slowly moving sequence (or it would not be worth having)."""
+    cached = CollisionSet(g1)
+    q = _random_q(g1, rng, spread=0.5)
+    skipped = 0
+    for t in range(30):
+        if t % 10 == 0:  # now and then a jump: the bound must let the moved pairs through
+            q = _random_q(g1, rng, spread=0.5)
+        else:
+            q = q.copy()
+            q[7:] = np.clip(q[7:] + rng.normal(0.0, 0.02, g1.n_joints), g1.lower, g1.upper)
+            q[:3] += rng.normal(0.0, 0.01, 3)
+        got = cached.self_distances(q, threshold=0.1)
+        truth = g1_set.self_distances(q, threshold=np.inf)
+        close = {tuple(p): d for p, d in zip(truth.pairs, truth.phi) if d < 0.1}
+        have = {tuple(p): d for p, d in zip(got.pairs, got.phi)}
+        assert set(close) <= set(have)
+        np.testing.assert_allclose([have[k] for k in close], list(close.values()), atol=1e-6)
+        c, r = g1_set.world_spheres()
+        a, b = g1_set.pairs[:, 0], g1_set.pairs[:, 1]
+        spheres = int(np.count_nonzero(np.linalg.norm(c[a] - c[b], axis=1) - r[a] - r[b] < 0.1))
+        skipped += spheres - len(got.phi)
+    assert skipped > 100
+
+
 def test_adjacent_same_joint_and_reference_contacts_are_excluded(g1, g1_set):
     cs = g1_set
     model = g1.model

@@ -17,13 +17,14 @@ points they use.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.retarget.points import BoundPoints, PointKinematics, skew
 
 
 class ResidualBlock(Protocol):
@@ -69,12 +70,60 @@ def point_rows(points: BoundPoints, index: np.ndarray, model: pin.Model, data: p
     point set, else evaluated here."""
     if kin is not None and kin.points is points:
         if len(index) == len(points) and np.array_equal(index, np.arange(len(points))):
-            return kin  # every point in order: no (N, 3, nv) copies
+            return kin  # every point in order
         if len(index) and index[-1] - index[0] + 1 == len(index) and np.all(np.diff(index) == 1):
-            sl = slice(int(index[0]), int(index[-1]) + 1)  # a contiguous run: views, no copies
-            return PointKinematics(kin.positions[sl], kin.normals[sl], kin.Jp[sl], kin.Jn[sl])
-        return PointKinematics(kin.positions[index], kin.normals[index], kin.Jp[index], kin.Jn[index])
+            return kin.take(slice(int(index[0]), int(index[-1]) + 1))  # a contiguous run: views
+        return kin.take(index)
     return points.evaluate(model, data, q, idx=index)
+
+
+@dataclass(frozen=True)
+class LinkRows:
+    """Residual rows whose Jacobian factors through one joint Jacobian each.
+
+    Row k is ``r_k`` with Jacobian ``A_k G_{slot_k}`` (1 x 6 times 6 x nv): ``G`` the
+    LOCAL_WORLD_ALIGNED joint Jacobians ``[J_lin; J_ang]`` of a :class:`PointKinematics`.  Every row
+    of a point rigidly fixed to a joint has this form (:mod:`umr_pin.retarget.points`):
+
+        position row a of point i:  A = s_i [e_a^T, -(e_a^T [d_i]x)]     (d_i = p_i - o_j)
+        normal row a of point i:    A = s_i [0, -(e_a^T [n_i]x)]
+
+    so ``J^T J = sum_u G_u^T (sum_{k: slot_k = u} A_k^T A_k) G_u`` needs one 6 x 6 matrix per joint
+    instead of the (m, nv) matrix (:func:`normal_equations`).
+
+    Attributes:
+        r: (m,) residual values.
+        slot: (m,) int, row of ``G`` of each residual row.
+        A: (m, 6) coefficients.
+        G: (U, 6, nv) the joint Jacobians ``slot`` refers to (shared by the blocks of one
+            linearisation).
+    """
+
+    r: np.ndarray
+    slot: np.ndarray
+    A: np.ndarray
+    G: np.ndarray = field(repr=False)
+
+    def jacobian(self) -> np.ndarray:
+        """The dense (m, nv) Jacobian."""
+        return np.einsum("mi,min->mn", self.A, self.G[self.slot])
+
+
+def point_link_rows(kin: PointKinematics, residual: np.ndarray, sqrt_w: np.ndarray, kind: str,
+                    axes: Sequence[int] = (0, 1, 2)) -> LinkRows:
+    """:class:`LinkRows` of points ``kin`` (K of them): rows ``axes`` of each point's position
+    (``kind="position"``) or normal (``"normal"``) Jacobian, scaled by ``sqrt_w`` (K,); ``residual``
+    (K, len(axes)) already scaled.  Row order: point-major (point i owns rows i*len(axes)...)."""
+    K, a = len(kin.positions), len(axes)
+    vec = kin.offsets if kind == "position" else kin.normals
+    S = skew(vec)[:, list(axes), :]  # (K, a, 3)
+    A = np.zeros((K, a, 6))
+    if kind == "position":
+        A[:, np.arange(a), list(axes)] = 1.0
+    A[:, :, 3:] = -S
+    A *= sqrt_w[:, None, None]
+    return LinkRows(np.asarray(residual, dtype=float).reshape(-1), np.repeat(kin.slot, a), A.reshape(-1, 6),
+                    kin.link_jacobians)
 
 
 def stack_residuals(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
@@ -86,3 +135,53 @@ def stack_residuals(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin
         rs.append(r)
         Js.append(J)
     return np.concatenate(rs), np.concatenate(Js, axis=0)
+
+
+def normal_equations(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
+                     kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """``(J^T J (nv, nv), J^T r (nv,), ||r||^2, rows)`` of the stacked ``blocks`` without stacking J.
+
+    Blocks with a ``link_rows(model, data, q, kin)`` method that returns :class:`LinkRows` (point
+    blocks reading the shared ``kin``) are summed per joint: for joint u with rows k,
+    ``M_u = sum A_k^T A_k`` (6, 6) and ``b_u = sum A_k^T r_k``, then
+    ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u``; the other blocks add
+    ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
+    :func:`stack_residuals` (up to rounding); on G1 (3222 rows, 29 joints) 0.2 ms instead of the
+    dense rows and their product.
+    """
+    nv = model.nv
+    JtJ, Jtr = np.zeros((nv, nv)), np.zeros(nv)
+    ss, rows = 0.0, 0
+    factored: dict[int, list[LinkRows]] = {}
+    for b in blocks:
+        lr = b.link_rows(model, data, q, kin) if hasattr(b, "link_rows") else None
+        if lr is not None:
+            factored.setdefault(id(lr.G), []).append(lr)
+            continue
+        r, J = b.residual(model, data, q, kin)
+        JtJ += J.T @ J
+        Jtr += J.T @ r
+        ss += float(r @ r)
+        rows += len(r)
+    for group in factored.values():
+        G = group[0].G
+        r = np.concatenate([g.r for g in group])
+        slot = np.concatenate([g.slot for g in group])
+        A = np.concatenate([g.A for g in group])
+        ss += float(r @ r)
+        rows += len(r)
+        order = np.argsort(slot, kind="stable")
+        slot, A, r = slot[order], A[order], r[order]
+        links, start = np.unique(slot, return_index=True)
+        ends = np.append(start[1:], len(slot))
+        M = np.empty((len(links), 6, 6))
+        bvec = np.empty((len(links), 6))
+        for k, (s0, s1) in enumerate(zip(start.tolist(), ends.tolist())):
+            a = A[s0:s1]
+            M[k] = a.T @ a
+            bvec[k] = a.T @ r[s0:s1]
+        Gs = G[links]
+        Gf = Gs.reshape(-1, nv)
+        JtJ += Gf.T @ (M @ Gs).reshape(-1, nv)
+        Jtr += Gf.T @ bvec.reshape(-1)
+    return 0.5 * (JtJ + JtJ.T), Jtr, ss, rows

@@ -180,11 +180,12 @@ class FloorPoints:
         """The floor rows at q.  ``kin`` (all points at q) avoids recomputation."""
         if kin is not None and kin.points is self.points:
             idx = self.select(kin.positions[:, 2])
-            z, Jz = kin.positions[idx, 2], kin.Jp[idx, 2, :]
+            k = kin.take(idx)
+            z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
         else:
             pin.computeJointJacobians(model, data, q)
             near = self.points.below(data, self.z_floor + self.band)  # links near the floor only
-            z_near = self.points.positions(data, near)[:, 2] if len(near) else np.zeros(0)
+            z_near = self.points.heights(data, near) if len(near) else np.zeros(0)
             idx = near[self.select(z_near)] if len(near) else near
             k = self.points.evaluate(model, data, idx=idx, update=False)
             z, Jz = k.positions[:, 2], k.Jp[:, 2, :]

@@ -52,7 +52,7 @@ import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from umr_pin.errors import ConfigError
-from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.blocks import LinkRows, check_array, check_index, check_weights, point_link_rows, point_rows
 from umr_pin.retarget.collision import Distances
 from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.points import BoundPoints, PointKinematics, world_point_jacobians
@@ -201,11 +201,15 @@ class EnvironmentContact:
         """(r (3K,), J (3K, nv)); point i owns rows 3i..3i+2 (x, y, z)."""
         if len(self.index) == 0:
             return np.zeros(0), np.zeros((0, model.nv))
+        lr = self.link_rows(model, data, q, kin)
+        return lr.r, lr.jacobian()
+
+    def link_rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                  kin: PointKinematics | None = None) -> LinkRows:
+        """The rows of :meth:`residual` with their Jacobian factored per joint."""
         k = point_rows(self.points, self.index, model, data, q, kin)
-        sw = self._sw[:, None]
-        r = sw * (k.positions - self.env_points - self.vectors)
-        J = sw[:, :, None] * k.Jp
-        return r.reshape(-1), J.reshape(-1, model.nv)
+        sw = self._sw
+        return point_link_rows(k, sw[:, None] * (k.positions - self.env_points - self.vectors), sw, "position")
 
 
 def shape_vertices(shape) -> np.ndarray:

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.blocks import LinkRows, check_array, check_index, check_weights, point_link_rows, point_rows
 from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 from umr_pin.retarget.selection import farthest_point_sampling_nd
@@ -43,6 +43,8 @@ from umr_pin.retarget.tracking import PointTracking
 GROUND_CONTACT_COST = 100.0
 #: Reference-equivalent cost of an anchor row (row scale 5 s, weight (5 s)^2).
 GROUND_ANCHOR_COST = 25.0
+#: Entries a :class:`NoSlipRows` memo holds before it is emptied.
+NO_SLIP_MEMO_SIZE = 4096
 
 
 @dataclass(frozen=True)
@@ -71,12 +73,18 @@ class GroundContact:
         object.__setattr__(self, "weights", check_weights(name, self.weights, len(idx)))
         object.__setattr__(self, "_w", float(self.cost) * self.weights)
 
+    def link_rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                  kin: PointKinematics | None = None) -> LinkRows:
+        """The rows of :meth:`residual` with their Jacobian factored per joint."""
+        k = point_rows(self.points, self.index, model, data, q, kin)
+        s = np.sqrt(self._w)
+        return point_link_rows(k, s * (k.positions[:, 2] - self.heights), s, "position", axes=(2,))
+
     def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
                  kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(r (K,), J (K, nv))."""
-        k = point_rows(self.points, self.index, model, data, q, kin)
-        s = np.sqrt(self._w)
-        return s * (k.positions[:, 2] - self.heights), s[:, None] * k.Jp[:, 2, :]
+        lr = self.link_rows(model, data, q, kin)
+        return lr.r, lr.jacobian()
 
 
 @dataclass(frozen=True)
@@ -100,6 +108,9 @@ class NoSlipRows:
         tol: half-width of the allowed band (m): the speed bound times the frame step.
         per_link: at most this many held points per parent joint (farthest-point spread in the
             joint frame, starting from the link's first anchored point).
+        memo: optional dict that remembers the spread of a link's anchored points, for ONE
+            ``points`` set (the spread depends on the indices and ``per_link`` only; consecutive
+            frames hold the same points: 0.14 ms per block without it).
     """
 
     points: BoundPoints
@@ -107,6 +118,7 @@ class NoSlipRows:
     start: np.ndarray
     tol: float = 0.0003
     per_link: int = 4
+    memo: dict | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         name = type(self).__name__
@@ -114,10 +126,19 @@ class NoSlipRows:
         start = check_array(name, "start", self.start, (len(idx), 3))
         keep = []
         jid = self.points.joint_ids[idx]
+        memo = self.memo
         for j in np.unique(jid):
             k = np.flatnonzero(jid == j)
             if len(k) > self.per_link:
-                k = k[farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)]
+                key = (self.per_link, idx[k].tobytes())
+                pick = memo.get(key) if memo is not None else None
+                if pick is None:
+                    pick = farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)
+                    if memo is not None:
+                        if len(memo) >= NO_SLIP_MEMO_SIZE:
+                            memo.clear()
+                        memo[key] = pick
+                k = k[pick]
             keep.append(k)
         keep = np.sort(np.concatenate(keep)) if keep else np.zeros(0, dtype=np.int64)
         object.__setattr__(self, "index", idx[keep])

@@ -22,6 +22,7 @@ Only ONE joint Jacobian per distinct parent joint is read (``pin.computeJointJac
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -30,7 +31,9 @@ from umr_pin.errors import InputError
 from umr_pin.robot.kinematics import (
     cross_columns,
     joint_placements,
-    point_normal_kinematics,
+    link_jacobians,
+    normal_jacobians,
+    offset_point_jacobians,
     skew,
     world_point_jacobians,
 )
@@ -45,20 +48,47 @@ __all__ = ["BoundPoints", "PointKinematics", "cross_columns", "joint_jacobians",
 class PointKinematics:
     """Bound-point state at one configuration (a cache shared by every block of one linearisation).
 
+    The Jacobians are kept factored: point i's rows are ``A G_{slot_i}`` with the (6, nv) joint
+    Jacobian ``G`` of its parent joint (the module docstring), so blocks that only need ``J^T J``
+    never build the (N, 3, nv) arrays (:class:`~umr_pin.retarget.blocks.LinkRows`); ``Jp`` and
+    ``Jn`` are computed on first access.
+
     Attributes:
         positions: (N, 3) metres, world frame.
         normals: (N, 3) unit, world frame.
-        Jp: (N, 3, nv) position Jacobians w.r.t. the tangent dq.
-        Jn: (N, 3, nv) normal Jacobians w.r.t. the tangent dq.
+        slot: (N,) int, row of each point's parent joint in ``link_jacobians`` / ``link_origins``.
+        link_jacobians: (U, 6, nv) LOCAL_WORLD_ALIGNED ``[J_lin; J_ang]`` of the distinct parent joints.
+        link_origins: (U, 3) metres, their world origins.
         points: the :class:`BoundPoints` evaluated (all of them), or ``None`` for a subset; blocks
             use a shared ``kin`` only when it was computed for their own point set.
     """
 
     positions: np.ndarray
     normals: np.ndarray
-    Jp: np.ndarray = field(repr=False)
-    Jn: np.ndarray = field(repr=False)
+    slot: np.ndarray = field(repr=False)
+    link_jacobians: np.ndarray = field(repr=False)
+    link_origins: np.ndarray = field(repr=False)
     points: BoundPoints | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def offsets(self) -> np.ndarray:
+        """(N, 3) metres: ``p_i - o_j``, each point from its parent joint's origin (world axes)."""
+        return self.positions - self.link_origins[self.slot]
+
+    @cached_property
+    def Jp(self) -> np.ndarray:
+        """(N, 3, nv) position Jacobians w.r.t. the tangent dq."""
+        return offset_point_jacobians(self.link_jacobians[self.slot], self.offsets)
+
+    @cached_property
+    def Jn(self) -> np.ndarray:
+        """(N, 3, nv) normal Jacobians w.r.t. the tangent dq."""
+        return normal_jacobians(self.link_jacobians[self.slot], self.normals)
+
+    def take(self, index) -> PointKinematics:
+        """The points ``index`` (an index array or a slice), sharing the link Jacobians."""
+        return PointKinematics(self.positions[index], self.normals[index], self.slot[index], self.link_jacobians,
+                               self.link_origins)
 
 
 @dataclass(frozen=True)
@@ -136,16 +166,23 @@ class BoundPoints:
         if idx is None:
             return self._uniq, self._inv, self.local_positions, self.local_normals
         idx = np.asarray(idx)
-        uniq, inv = np.unique(self.joint_ids[idx], return_inverse=True)
-        return uniq, inv, self.local_positions[idx], self.local_normals[idx]
+        # the distinct joints of the selection by a presence mask over this set's joints (np.unique
+        # sorts: 3-4x dearer for the few hundred points of a block)
+        slot = self._inv[idx]
+        present = np.zeros(len(self._uniq), dtype=bool)
+        present[slot] = True
+        renumber = np.cumsum(present) - 1
+        return self._uniq[present], renumber[slot], self.local_positions[idx], self.local_normals[idx]
 
-    def _rigid_transform(self, data: pin.Data, local: np.ndarray, translate: bool) -> np.ndarray:
+    def _rigid_transform(self, data: pin.Data, local: np.ndarray, translate: bool,
+                         placements: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """R_j x + o_j (or R_j x) of every point, one (n_j, 3) @ (3, 3) product per parent joint.
 
         Grouping by joint (contiguous slices of the joint-sorted points, one scatter at the end) is
-        3x faster than a batched (N, 3, 3) @ (N, 3, 1) product for 4096 points.
+        3x faster than a batched (N, 3, 3) @ (N, 3, 1) product for 4096 points.  ``placements``:
+        ``joint_placements(data, self._uniq)`` when the caller has them.
         """
-        R, o = joint_placements(data, self._uniq)
+        R, o = joint_placements(data, self._uniq) if placements is None else placements
         srt = local[self._order]
         st = self._starts
         for k in range(len(self._uniq)):
@@ -177,6 +214,13 @@ class BoundPoints:
         R, o = joint_placements(data, uniq)
         return (R[inv] @ c[:, :, None])[:, :, 0] + o[inv]
 
+    def heights(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
+        """World heights z (N,), metres, from ``data.oMi``: the third coordinate of :meth:`positions`
+        (one dot product per point instead of a 3 x 3 product)."""
+        uniq, inv, c, _ = self._select(idx)
+        R, o = joint_placements(data, uniq)
+        return np.einsum("kj,kj->k", R[inv, 2, :], c) + o[inv, 2]
+
     def normals(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World unit normals (N, 3) from ``data.oMi``."""
         if idx is None:
@@ -196,20 +240,23 @@ class BoundPoints:
         """Positions, normals and both Jacobians in one pass.
 
         With ``update`` (default) runs ``pin.computeJointJacobians(model, data, q)`` first (it also
-        updates ``data.oMi``); otherwise trusts ``data``.  Returns a :class:`PointKinematics` when
-        ``update`` is true, else the tuple ``(p, n, Jp, Jn)``.
+        updates ``data.oMi``); otherwise trusts ``data``.  The Jacobians stay factored (one joint
+        Jacobian per parent joint, :class:`PointKinematics`) until read.
         """
         if update:
             if q is None:
                 raise InputError("BoundPoints.evaluate: q is required when update=True")
             pin.computeJointJacobians(model, data, q)
-        if idx is None:
-            jid, c, m = self.joint_ids, self.local_positions, self.local_normals
+        uniq, inv, c, m = self._select(idx)
+        R, o = joint_placements(data, uniq)
+        if idx is None:  # grouped by joint: one (n_j, 3) @ (3, 3) product per joint
+            p, n = self._rigid_transform(data, c, True, (R, o)), self._rigid_transform(data, m, False, (R, o))
         else:
-            idx = np.asarray(idx)
-            jid, c, m = self.joint_ids[idx], self.local_positions[idx], self.local_normals[idx]
-        p, Jp, n, Jn = point_normal_kinematics(model, data, jid, c, m)
-        return PointKinematics(p, n, Jp, Jn, self if idx is None else None)
+            Rn = R[inv]
+            p = (Rn @ c[:, :, None])[:, :, 0] + o[inv]
+            n = (Rn @ m[:, :, None])[:, :, 0]
+        kin = PointKinematics(p, n, inv, link_jacobians(model, data, uniq), o, self if idx is None else None)
+        return kin
 
     # --- Pinocchio frames -----------------------------------------------------------------
     def add_frames(self, model: pin.Model, prefix: str = "bound_point") -> np.ndarray:

@@ -268,16 +268,22 @@ class StepQP:
     def solve(self, r: np.ndarray, J: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None,
               rows: Sequence[ConstraintRows] = ()) -> StepResult:
         """Solve for dq given residual rows ``r`` (m,), ``J`` (m, nv), bounds (nv,) and constraint rows."""
-        nv = self.nv
         r = np.asarray(r, dtype=float).reshape(-1)
-        J = np.asarray(J, dtype=float).reshape(len(r), nv)
+        J = np.asarray(J, dtype=float).reshape(len(r), self.nv)
+        return self.solve_normal(J.T @ J, J.T @ r, lb, ub, rows)
+
+    def solve_normal(self, JtJ: np.ndarray, Jtr: np.ndarray, lb: np.ndarray | None = None,
+                     ub: np.ndarray | None = None, rows: Sequence[ConstraintRows] = ()) -> StepResult:
+        """:meth:`solve` from the normal equations ``J^T J`` (nv, nv) and ``J^T r`` (nv,) of the
+        residual rows (:func:`umr_pin.retarget.blocks.normal_equations` forms them per joint)."""
+        nv = self.nv
         lb = np.full(nv, -np.inf) if lb is None else np.asarray(lb, dtype=float)
         ub = np.full(nv, np.inf) if ub is None else np.asarray(ub, dtype=float)
         if lb.shape != (nv,) or ub.shape != (nv,):
             raise InputError(f"StepQP: lb and ub must be ({nv},), got {lb.shape} and {ub.shape}")
-        H = J.T @ J
+        H = np.array(JtJ, dtype=float, copy=True).reshape(nv, nv)
         H[np.diag_indices(nv)] += self.settings.damping
-        g = J.T @ r
+        g = np.asarray(Jtr, dtype=float).reshape(nv)
         C, lo, up, relax, k, optional = self._stack_rows(rows)
         eta = self.settings.trust_radius
         # a new problem: its working set starts from the rows (block name, row id) that ended in

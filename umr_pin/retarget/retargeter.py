@@ -130,7 +130,7 @@ def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
     """``rows`` restricted to its first ``n`` held points (their order: by link, spread within)."""
     if len(rows.index) <= n:
         return rows
-    return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], rows.tol, rows.per_link)
+    return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], rows.tol, rows.per_link, rows.memo)
 
 #: At most this many hull vertices per link join the floor-clearance points.  256: with 128 the
 #: subsample missed the lowest hull vertex by up to 3.1 mm on Romeo (its ankle links' hulls have 204
@@ -276,6 +276,8 @@ class Retargeter:
         self._stream: tuple[TargetMap, _PassState, float | None] | None = None  # (map, state, fps) of begin()
         self._streamed = 0  # frames stepped since begin()
         self._vdata = model.createData()  # workspace of violations()
+        # NoSlipRows spread memos of self.points and self.floor_points (the held sets repeat)
+        self._spread_memo: tuple[dict, dict] = ({}, {})
         self.scene, self.environment = scene, environment
         self._scene_terms = None  # SceneTerms of the current run (scaled about its centre)
 
@@ -395,7 +397,7 @@ class Retargeter:
         # half the budget for the correspondence points, shared evenly by their links (both feet)
         per_link = lambda links: max(1, min(c.no_slip_points, NO_SLIP_MAX_POINTS // 2 // max(links, 1)))
         links = np.unique(self.points.joint_ids[anchored])
-        held = NoSlipRows(self.points, anchored, start, tol, per_link(len(links)))
+        held = NoSlipRows(self.points, anchored, start, tol, per_link(len(links)), self._spread_memo[0])
         out = [_first_points(held, NO_SLIP_MAX_POINTS)]
         room = NO_SLIP_MAX_POINTS - len(out[0].index)
         fp = self.floor_points
@@ -403,11 +405,11 @@ class Retargeter:
         if len(near):
             near = near[np.isin(fp.joint_ids[near], self.points.joint_ids[anchored])]
         if len(near):
-            p = fp.positions(data, near)
-            on = p[:, 2] < cst.z_floor + NO_SLIP_CONTACT
-            if on.any():
-                k = max(1, min(c.no_slip_points, room // len(np.unique(fp.joint_ids[near[on]]))))
-                out.append(_first_points(NoSlipRows(fp, near[on], p[on], tol, k), room))
+            near = near[fp.heights(data, near) < cst.z_floor + NO_SLIP_CONTACT]
+        if len(near):
+            k = max(1, min(c.no_slip_points, room // len(np.unique(fp.joint_ids[near]))))
+            out.append(_first_points(NoSlipRows(fp, near, fp.positions(data, near), tol, k, self._spread_memo[1]),
+                                     room))
         return out
 
     def _hold(self, state: _PassState) -> FrameResult:
@@ -466,7 +468,7 @@ class Retargeter:
             pin.forwardKinematics(self.model, data, q)
             near = self.floor_points.below(data, cst.z_floor)  # only links reaching the floor can violate
             if len(near):
-                z = self.floor_points.positions(data, near)[:, 2]
+                z = self.floor_points.heights(data, near)
                 worst = max(worst, cst.z_floor - float(z.min()))
         cs = self.collision_set
         if cs is not None:
@@ -506,7 +508,7 @@ class Retargeter:
             mask[t] = True
             keep = VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)
             rows = list(self.constraints) + self._scene_constraints(fid)
-            res = solver.solve(out[t], [keep], rows, points=self.points, iters=pp.project_iters)
+            res = solver.solve(out[t], [keep], rows, points=self.points, iters=pp.project_iters, final_cost=False)
             out[t] = res.q
         if mask.any():
             log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
@@ -555,14 +557,14 @@ class Retargeter:
                 continue
             mask[t] = True
             keep = [VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)]
-            keep += [GroundContact(r.points, r.index, r.points.positions(data, r.index)[:, 2], 1.0, LOCK_HEIGHT_COST)
+            keep += [GroundContact(r.points, r.index, r.points.heights(data, r.index), 1.0, LOCK_HEIGHT_COST)
                      for r in rows if len(r.index)]
             fid = int(frame_ids[t])
             for block in self._cached_constraints:  # the geometry queried once per frame
                 block.reset()
             hard = list(self._cached_constraints) + self._scene_constraints(fid) + rows
             # points=None: no block reads the selected points' shared kinematics
-            out[t] = solver.solve(out[t], keep, hard, points=None, iters=pp.lock_iters).q
+            out[t] = solver.solve(out[t], keep, hard, points=None, iters=pp.lock_iters, final_cost=False).q
         if mask.any():
             log.info("contact lock re-solved %d of %d frames", int(mask.sum()), len(out))
         return out, mask

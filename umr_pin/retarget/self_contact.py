@@ -85,11 +85,8 @@ class SelfContactPairs:
         P = len(self.pairs)
         if P == 0:
             return np.zeros(0), np.zeros((0, model.nv))
-        if kin is not None and kin.points is self.points:  # shared kinematics: gather the pairs directly
-            pos, Jp, ia, ib = kin.positions, kin.Jp, self.pairs[:, 0], self.pairs[:, 1]
-        else:
-            k = point_rows(self.points, self._uniq, model, data, q, kin)
-            pos, Jp, ia, ib = k.positions, k.Jp, self._ia, self._ib
+        k = point_rows(self.points, self._uniq, model, data, q, kin)
+        pos, ia, ib = k.positions, self._ia, self._ib
         diff = pos[ia] - pos[ib]
         d = np.linalg.norm(diff, axis=1)
         u = diff / np.maximum(d, _COINCIDENT)[:, None]
@@ -100,6 +97,9 @@ class SelfContactPairs:
         s = np.sqrt(self._w) * self.active(d)
         r = s * (d - self.source_distances)
         su = s[:, None] * u
-        J = np.einsum("pi,pin->pn", su, Jp[ia])
-        J -= np.einsum("pi,pin->pn", su, Jp[ib])
+        J = np.zeros((P, model.nv))
+        act = np.flatnonzero(s)  # Jacobians of the contributing pairs' points only
+        if len(act):
+            J[act] = np.einsum("pi,pin->pn", su[act], k.take(ia[act]).Jp)
+            J[act] -= np.einsum("pi,pin->pn", su[act], k.take(ib[act]).Jp)
         return r, J

@@ -1,9 +1,10 @@
 """One frame of Stage II: damped Gauss-Newton iterations over residual and constraint blocks.
 
 Iteration k at q_k:
-  1. r, J = stacked residual blocks at q_k (sharing one bound-point kinematics pass);
+  1. J^T J, J^T r of the residual blocks at q_k (sharing one bound-point kinematics pass; the point
+     blocks summed per joint, :func:`~umr_pin.retarget.blocks.normal_equations`);
   2. lb, ub = joint-limit bounds; rows = constraint blocks linearised at q_k;
-  3. dq = StepQP.solve(r, J, lb, ub, rows)           (see :mod:`umr_pin.retarget.qp`);
+  3. dq = StepQP.solve_normal(J^T J, J^T r, lb, ub, rows)     (see :mod:`umr_pin.retarget.qp`);
   4. q_{k+1} = clamp(pin.integrate(q_k, dq)).
 :class:`FrameSolver` runs ``iters`` iterations (``first_iters`` on the first frame of a pass), stops
 early when ||dq|| or the relative cost change falls below a tolerance, and reports the frame cost
@@ -22,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import ConfigError
-from umr_pin.retarget.blocks import ResidualBlock, stack_residuals
+from umr_pin.retarget.blocks import ResidualBlock, normal_equations
 from umr_pin.retarget.constraints import ConstraintRows, JointLimits
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 from umr_pin.retarget.qp import QPSettings, StepQP
@@ -80,8 +81,21 @@ class FrameResult:
     solves: int
 
 
-def _cost(r: np.ndarray) -> float:
-    return float(np.mean(r * r)) if r.size else 0.0
+@dataclass(frozen=True)
+class Linearisation:
+    """The residual blocks at one q.
+
+    Attributes:
+        JtJ: (nv, nv) ``J^T J`` of the stacked rows.
+        Jtr: (nv,) ``J^T r``.
+        cost: mean squared residual row (0 without rows).
+        kin: the shared bound-point kinematics at q (or ``None``).
+    """
+
+    JtJ: np.ndarray
+    Jtr: np.ndarray
+    cost: float
+    kin: PointKinematics | None
 
 
 class FrameSolver:
@@ -119,38 +133,45 @@ class FrameSolver:
         return kin
 
     def linearise(self, q: np.ndarray, residuals: Sequence[ResidualBlock],
-                  points: BoundPoints | None = None) -> tuple[np.ndarray, np.ndarray, PointKinematics | None]:
-        """(r, J, kin) at ``q``; ``kin`` is the shared kinematics of ``points`` (or ``None``)."""
+                  points: BoundPoints | None = None) -> Linearisation:
+        """The :class:`Linearisation` at ``q``; its ``kin`` is the shared kinematics of ``points``."""
         kin = self.kinematics(q, points) if points is not None else None
-        r, J = stack_residuals(residuals, self.model, self.data, q, kin)
-        return r, J, kin
+        JtJ, Jtr, ss, rows = normal_equations(residuals, self.model, self.data, q, kin)
+        return Linearisation(JtJ, Jtr, ss / rows if rows else 0.0, kin)
 
     def step(self, q: np.ndarray, residuals: Sequence[ResidualBlock], constraints: Sequence[ConstraintBlock] = (),
-             points: BoundPoints | None = None, linearisation=None):
+             points: BoundPoints | None = None, linearisation: Linearisation | None = None):
         """One iteration: returns (q_next, StepResult, cost at q)."""
-        r, J, kin = linearisation if linearisation is not None else self.linearise(q, residuals, points)
+        lin = linearisation if linearisation is not None else self.linearise(q, residuals, points)
         lb, ub = self.limits.bounds(self.model, q)
-        rows = [c.rows(self.model, self.data, q, kin) for c in constraints]
-        res = self.qp.solve(r, J, lb, ub, rows)
+        rows = [c.rows(self.model, self.data, q, lin.kin) for c in constraints]
+        res = self.qp.solve_normal(lin.JtJ, lin.Jtr, lb, ub, rows)
         q_next = self.limits.clamp(self.model, pin.integrate(self.model, q, res.dq))
-        return pin.normalize(self.model, q_next), res, _cost(r)
+        return pin.normalize(self.model, q_next), res, lin.cost
 
     def solve(self, q_init: np.ndarray, residuals: Sequence[ResidualBlock],
               constraints: Sequence[ConstraintBlock] = (), points: BoundPoints | None = None,
-              first: bool = False, iters: int | None = None) -> FrameResult:
-        """Run the iterations of one frame from ``q_init`` (the warm start)."""
+              first: bool = False, iters: int | None = None, final_cost: bool = True) -> FrameResult:
+        """Run the iterations of one frame from ``q_init`` (the warm start).
+
+        ``final_cost=False``: a caller that reads only ``q`` (the post-processing re-solves) skips
+        the linearisation after the last iteration; the result's cost is then NaN when the
+        iteration limit ended the loop.
+        """
         n_iter = iters if iters is not None else (self.settings.first_iters if first else self.settings.iters)
         q = self.limits.clamp(self.model, np.asarray(q_init, dtype=float))
         lin = self.linearise(q, residuals, points)
-        cost = _cost(lin[0])
+        cost = lin.cost
         flags, solves, done = 0, 0, 0
         for _ in range(n_iter):
             q_next, res, _ = self.step(q, residuals, constraints, points, lin)
             flags |= res.flags
             solves += res.solves
             done += 1
+            if done == n_iter and not final_cost:
+                return FrameResult(q_next, float("nan"), flags, done, solves)
             lin = self.linearise(q_next, residuals, points)
-            new_cost = _cost(lin[0])
+            new_cost = lin.cost
             small_step = float(np.linalg.norm(res.dq)) < self.settings.step_tol
             # |change| and not decrease: a step that restores feasibility may raise the cost
             small_gain = abs(cost - new_cost) < self.settings.cost_tol * max(cost, 1e-300)

@@ -17,15 +17,10 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.blocks import LinkRows, check_array, check_index, check_weights, point_link_rows, point_rows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 
-def _rows(values: np.ndarray, jac: np.ndarray, targets: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    s = np.sqrt(w)[:, None]
-    r = (s * (values - targets)).reshape(-1)
-    J = (s[:, :, None] * jac).reshape(-1, jac.shape[-1])
-    return r, J
 
 
 @dataclass(frozen=True)
@@ -54,11 +49,18 @@ class PointTracking:
         object.__setattr__(self, "weights", check_weights(name, self.weights, len(idx)))
         object.__setattr__(self, "_w", float(self.cost) * self.weights)
 
+    def link_rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                  kin: PointKinematics | None = None) -> LinkRows:
+        """The rows of :meth:`residual` with their Jacobian factored per joint."""
+        k = point_rows(self.points, self.index, model, data, q, kin)
+        s = np.sqrt(self._w)
+        return point_link_rows(k, s[:, None] * (k.positions - self.targets), s, "position")
+
     def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
                  kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(r (3K,), J (3K, nv)); point i owns rows 3i..3i+2 (x, y, z)."""
-        k = point_rows(self.points, self.index, model, data, q, kin)
-        return _rows(k.positions, k.Jp, self.targets, self._w)
+        lr = self.link_rows(model, data, q, kin)
+        return lr.r, lr.jacobian()
 
 
 @dataclass(frozen=True)
@@ -86,8 +88,15 @@ class NormalTracking:
         object.__setattr__(self, "weights", check_weights(name, self.weights, len(idx)))
         object.__setattr__(self, "_w", float(self.cost) * self.weights)
 
+    def link_rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                  kin: PointKinematics | None = None) -> LinkRows:
+        """The rows of :meth:`residual` with their Jacobian factored per joint."""
+        k = point_rows(self.points, self.index, model, data, q, kin)
+        s = np.sqrt(self._w)
+        return point_link_rows(k, s[:, None] * (k.normals - self.targets), s, "normal")
+
     def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
                  kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(r (3K,), J (3K, nv))."""
-        k = point_rows(self.points, self.index, model, data, q, kin)
-        return _rows(k.normals, k.Jn, self.targets, self._w)
+        lr = self.link_rows(model, data, q, kin)
+        return lr.r, lr.jacobian()

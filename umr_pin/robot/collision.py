@@ -221,6 +221,12 @@ class CollisionSet:
         # active set follows the bounding-sphere filter and is toggled incrementally between calls
         self.geometry_data.deactivateAllCollisionPairs()
         self._active = np.zeros(len(self.pairs), dtype=bool)
+        # per pair: its last computed distance and both objects' world placements then (the
+        # distance bound of self_distances); -inf = never computed
+        m = len(self.pairs)
+        self._last_phi = np.full(m, -np.inf)
+        self._last_R = np.tile(np.eye(3), (m, 2, 1, 1))
+        self._last_c = np.zeros((m, 2, 3))
         # references into geometry_data.distanceResults (they follow every recomputation); indexing
         # the std::vector from Python costs more than the distance itself
         self._results = list(self.geometry_data.distanceResults)
@@ -278,6 +284,7 @@ class CollisionSet:
         (computed once per update: the floor and the self broad phases both read them)."""
         if self._spheres is None:
             H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
+            self._rotations = H[:, :3, :3]
             self._spheres = np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3]
             self._spheres.flags.writeable = False
         return self._spheres, self._radii
@@ -309,13 +316,34 @@ class CollisionSet:
         return FloorDistances(phi - floor_z, pts, self.joint_ids[ids])
 
     def self_distances(self, q: np.ndarray, threshold: float = SELF_THRESHOLD, update: bool = True) -> SelfDistances:
-        """Signed distances of the checked pairs whose bounding spheres are within ``threshold`` (m) at ``q``."""
+        """Signed distances at ``q`` of the checked pairs that may be closer than ``threshold`` (m).
+
+        Every pair closer than ``threshold`` is in the answer; so may be a few farther ones.  A pair
+        is computed (coal GJK / EPA) unless a lower bound of its distance reaches ``threshold``:
+        the bounding-sphere gap ``|c_a - c_b| - r_a - r_b``, or, from its last computed distance
+        ``phi_0`` (at any earlier query of this set),
+
+            phi >= phi_0 - delta_a - delta_b,    delta_k = |c_k - c_k,0| + r_k theta_k,
+
+        where ``delta_k`` bounds how far any point of object k moved since then (sphere centre c_k,
+        radius r_k, rotation angle theta_k of R_k,0^T R_k).  On the G1 demo about half of the pairs
+        the spheres let through are farther than 0.1 m, and consecutive queries move the links by
+        millimetres, so most of those are skipped.
+        """
         if update:
             self.update(q)
-        c, _ = self.world_spheres()
+        c, r = self.world_spheres()
         a, b = self.pairs[:, 0], self.pairs[:, 1]
-        gap = np.linalg.norm(c[a] - c[b], axis=1) - self._radii[a] - self._radii[b]
+        gap = np.linalg.norm(c[a] - c[b], axis=1) - r[a] - r[b]
         want = gap < threshold
+        cand = np.flatnonzero(want & (self._last_phi >= threshold))
+        if len(cand):  # the bound from the last computed distance, for pairs that were far then
+            R = self._rotations
+            ab = self.pairs[cand]
+            trace = np.einsum("pkij,pkij->pk", self._last_R[cand], R[ab])
+            theta = np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
+            delta = np.linalg.norm(c[ab] - self._last_c[cand], axis=2) + r[ab] * theta
+            want[cand[self._last_phi[cand] - delta.sum(axis=1) >= threshold]] = False
         gm, gd = self.geometry_model, self.geometry_data
         for k in np.flatnonzero(want != self._active):
             if want[k]:
@@ -336,6 +364,10 @@ class CollisionSet:
             phi[i] = res.min_distance
             pa[i] = res.getNearestPoint1()
             pb[i] = res.getNearestPoint2()
+        ab = self.pairs[sel]
+        self._last_phi[sel] = phi
+        self._last_R[sel] = self._rotations[ab]
+        self._last_c[sel] = c[ab]
         # coal: pb - pa = phi * normal (normal from a to b); read the normal only where phi ~ 0
         touching = np.abs(phi) < 1e-9
         nrm[~touching] = (pb[~touching] - pa[~touching]) / phi[~touching, None]

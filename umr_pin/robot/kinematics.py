@@ -48,9 +48,7 @@ def stacked_joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndar
 
     Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
     """
-    J = np.empty((len(joint_ids), 6, model.nv))
-    for k, j in enumerate(np.asarray(joint_ids).tolist()):
-        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+    J = link_jacobians(model, data, joint_ids)
     return J[:, :3], J[:, 3:]
 
 
@@ -65,6 +63,33 @@ def joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> 
     uniq = np.unique(np.asarray(joint_ids, dtype=np.int64))
     J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
     return uniq, np.concatenate([J_lin, J_ang], axis=1)
+
+
+def link_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> np.ndarray:
+    """LOCAL_WORLD_ALIGNED Jacobians ``[J_lin; J_ang]`` (K, 6, nv) of ``joint_ids`` (K,).
+
+    Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
+    """
+    J = np.empty((len(joint_ids), 6, model.nv))
+    for k, j in enumerate(np.asarray(joint_ids).tolist()):
+        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+    return J
+
+
+def offset_point_jacobians(G: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """``J_lin - [d]x J_ang`` (N, 3, nv): Jacobians of points at world offsets ``d`` (N, 3) from the
+    origins of the joints whose Jacobians ``G`` (N, 6, nv) (one per point) are given."""
+    Jp = G[:, :3].copy()
+    Jp -= cross_columns(offsets, G[:, 3:])  # in place: each (N, 3, nv) temporary costs page faults
+    return Jp
+
+
+def normal_jacobians(G: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """``-[n]x J_ang`` (N, 3, nv): Jacobians of unit normals ``n`` (N, 3) fixed in the joints of ``G``
+    (N, 6, nv)."""
+    Jn = cross_columns(normals, G[:, 3:])
+    np.negative(Jn, out=Jn)
+    return Jn
 
 
 def point_normal_kinematics(model: pin.Model, data: pin.Data, joint_ids: np.ndarray, local_points: np.ndarray,
@@ -85,19 +110,15 @@ def point_normal_kinematics(model: pin.Model, data: pin.Data, joint_ids: np.ndar
     c = np.asarray(local_points, dtype=float).reshape(-1, 3)
     uniq, inv = np.unique(joint_ids, return_inverse=True)
     R, o = joint_placements(data, uniq)
-    J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
+    G = link_jacobians(model, data, uniq)[inv]
     Rn, on = R[inv], o[inv]
     p = (Rn @ c[:, :, None])[:, :, 0] + on
-    Ja = J_ang[inv]
-    Jp = J_lin[inv]
-    Jp -= cross_columns(p - on, Ja)  # in place: each (N, 3, nv) temporary costs page faults
+    Jp = offset_point_jacobians(G, p - on)
     if local_normals is None:
         return p, Jp, None, None
     m = np.asarray(local_normals, dtype=float).reshape(-1, 3)
     n = (Rn @ m[:, :, None])[:, :, 0]
-    Jn = cross_columns(n, Ja)
-    np.negative(Jn, out=Jn)
-    return p, Jp, n, Jn
+    return p, Jp, n, normal_jacobians(G, n)
 
 
 def world_point_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray, points: np.ndarray) -> np.ndarray:
