@@ -126,17 +126,24 @@ def test_infeasible_rows_fall_back_to_slack(rng):
     assert res.slack.shape == (2,) and np.abs(res.slack).max() > 0.05
 
 
-def test_optional_rows_are_dropped_before_any_slack(rng):
+def test_optional_rows_give_way_only_as_far_as_the_hard_rows_need(rng):
     r, J = problem(rng, scale=0.1)
     e = np.zeros((1, NV))
     e[0, 10] = 1.0
     hard = ConstraintRows(e, np.array([0.3]), np.array([np.inf]), "floor")
-    wish = ConstraintRows(e, np.array([-0.01]), np.array([0.01]), "no_slip", optional=True)  # clashes
+    # two optional rows: one clashes with the hard row, the other holds dq[11] 0.1 away from where
+    # the hard row alone puts it (compatible with the hard row)
+    dropped = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard])
+    c = dropped.dq[11] + 0.1
+    f = np.zeros((1, NV))
+    f[0, 11] = 1.0
+    wish = ConstraintRows(np.vstack([e, f]), np.array([-0.01, c - 0.01]), np.array([0.01, c + 0.01]), "no_slip",
+                          optional=True)
     res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, wish])
-    assert res.flags == FLAG_RELAXED and res.slack.size == 0  # no slack QP: the hard row holds as is
-    expect = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard])
-    np.testing.assert_allclose(res.dq, expect.dq, atol=1e-6)
-    assert res.dq[10] >= 0.3 - 1e-6
+    assert res.flags == FLAG_RELAXED and not res.flags & FLAG_FALLBACK  # no slack on the hard rows
+    assert res.dq[10] >= 0.3 - 1e-6  # the hard row holds; the clashing wish gives way ...
+    assert res.dq[10] <= 0.3 + 1e-3  # ... only as far as it must
+    assert abs(res.dq[11] - c) <= 0.01 + 1e-3  # and the compatible wish still holds (dropping lost it)
     # compatible optional rows are kept
     ok = ConstraintRows(e, np.array([0.3]), np.array([0.31]), "no_slip", optional=True)
     res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, ok])

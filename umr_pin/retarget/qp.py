@@ -24,7 +24,11 @@ multipliers push against an infinite bound is redone cold (:func:`_signs_agree`:
 such a multiplier and report "solved" off the minimiser).
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
-  0. without the ``optional`` rows (flag 4), when there are any;
+  0. with the ``optional`` rows soft (flag 4), when there are any: a slack on each of them with
+     cost ``optional_slack_cost/2 ||s||^2``, every other row hard, so they give way only as far
+     as the hard rows need (dropping them let a held foot slide freely: G1 CMU 131_01 frame 72,
+     where the floor and collision rows could not hold with the no-slip rows);
+     then without them (flag 4);
   1. retry with a free slack s per relaxable row, ``lower <= C dq + s <= upper`` with cost
      ``slack_cost/2 ||s||^2`` (flags 1 | 4);
   2. then the same with a trust region ``fallback_trust_scale * eta`` (flags 1 | 4 | 2);
@@ -76,6 +80,9 @@ class QPSettings:
         trust_steps: maximum number of extra solves of the lambda search.
         max_rows: fixed number of inequality rows of the QP (rows beyond it are dropped with a warning).
         slack_cost: quadratic cost of the slack of relaxed rows.
+        optional_slack_cost: quadratic cost (1/m^2) of the slack of the optional rows when they
+            cannot all hold with the hard rows (far above the tracking costs: they give way only
+            as far as the hard rows need).
         fallback_trust_scale: trust radius factor of the last fallback.
         eps_abs: ProxSuite absolute tolerance.
         max_iter: ProxSuite outer iteration limit (a normal warm solve needs ~10).
@@ -97,6 +104,7 @@ class QPSettings:
     trust_steps: int = 10
     max_rows: int = 256
     slack_cost: float = 1000.0
+    optional_slack_cost: float = 1e5
     fallback_trust_scale: float = 0.25
     eps_abs: float = 1e-7
     max_iter: int = 200
@@ -106,7 +114,8 @@ class QPSettings:
     working_set: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("damping", "trust_tol", "slack_cost", "fallback_trust_scale", "eps_abs", "feasibility_tol"):
+        for name in ("damping", "trust_tol", "slack_cost", "optional_slack_cost", "fallback_trust_scale", "eps_abs",
+                     "feasibility_tol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError(f"QPSettings.{name} must be a positive finite number, got {v}")
@@ -294,8 +303,13 @@ class StepQP:
         if res is not None:
             return res
         flags = 0
-        if optional.any():  # drop the optional rows (free rows, same shape: the solver object stays)
-            log.debug("StepQP: QP failed; retrying without %d optional rows", int(optional.sum()))
+        if optional.any():  # the optional rows soft, then dropped (free rows, same shape)
+            log.debug("StepQP: QP failed; retrying with %d optional rows soft", int(optional.sum()))
+            res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=optional,
+                                    slack_cost=self.settings.optional_slack_cost)
+            if res is not None:
+                return _with_flags(res, FLAG_RELAXED)
+            log.debug("StepQP: retrying without %d optional rows", int(optional.sum()))
             C, lo, up = C.copy(), lo.copy(), up.copy()
             C[optional], lo[optional], up[optional] = 0.0, -np.inf, np.inf
             relax = relax & ~optional
@@ -316,8 +330,9 @@ class StepQP:
         log.warning("StepQP: every fallback failed; keeping dq = 0")
         return StepResult(np.zeros(nv), FLAG_FALLBACK, 0.0, 0, "zero-step", np.zeros(0))
 
-    def _one(self, H, g, C, lo, up, lb, ub, lam, slack) -> tuple[np.ndarray, np.ndarray, str, bool]:
-        """One QP solve with trust damping ``lam``; returns (dq, slack values, status, ok)."""
+    def _one(self, H, g, C, lo, up, lb, ub, lam, slack, slack_cost=None) -> tuple[np.ndarray, np.ndarray, str, bool]:
+        """One QP solve with trust damping ``lam`` and a slack on the rows of the mask ``slack``
+        (cost ``slack_cost``, default ``settings.slack_cost``); returns (dq, slack values, status, ok)."""
         nv = self.nv
         Hl = H.copy()
         Hl[np.diag_indices(nv)] += lam * self.trust_mask
@@ -334,7 +349,7 @@ class StepQP:
         n = nv + m
         Hs = np.zeros((n, n))
         Hs[:nv, :nv] = Hl
-        Hs[np.arange(nv, n), np.arange(nv, n)] = self.settings.slack_cost
+        Hs[np.arange(nv, n), np.arange(nv, n)] = self.settings.slack_cost if slack_cost is None else slack_cost
         gs = np.concatenate([g, np.zeros(m)])
         # only relaxable rows are coupled to their slack; the other slacks are free, decoupled
         # variables that stay 0 (fixing them with a [0, 0] box made ProxSuite crawl)
@@ -384,10 +399,10 @@ class StepQP:
                 return x, status, ok
             W = np.concatenate([W, bad])
 
-    def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack) -> StepResult | None:
+    def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack, slack_cost=None) -> StepResult | None:
         """The LM search on lambda; ``None`` when a solve fails."""
         tol = self.settings.trust_tol
-        dq, s, status, ok = self._one(H, g, C, lo, up, lb, ub, 0.0, slack)
+        dq, s, status, ok = self._one(H, g, C, lo, up, lb, ub, 0.0, slack, slack_cost)
         solves = 1
         if not ok:
             return None
@@ -403,7 +418,7 @@ class StepQP:
         # (short enough for an unconstrained QP)
         lam = self._last_lam if self._last_lam > 0 else max(float(np.linalg.norm(g[self.trust_mask])) / eta, 1e-8)
         for _ in range(self.settings.trust_steps):
-            dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack)
+            dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack, slack_cost)
             solves += 1
             if not ok:
                 return None
@@ -425,7 +440,7 @@ class StepQP:
         if best is None:  # never short enough: grow lambda until it is
             for _ in range(20):
                 lam = max(lam, 1e-8) * 10.0
-                dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack)
+                dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack, slack_cost)
                 solves += 1
                 if not ok:
                     return None
