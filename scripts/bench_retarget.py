@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from umr_pin.retarget.blocks import stack_residuals
+from umr_pin.retarget.blocks import NormalEquations, stack_residuals
 from umr_pin.retarget.collision import floor_distances, self_distances
 from umr_pin.retarget.constraints import (
     FloorCollision,
@@ -149,6 +149,9 @@ def bench(seed: int = 0) -> dict[str, float]:
         return r, J, J.T @ J
 
     out["assembly_fk_blocks_JtJ"] = best_ms(assemble)
+    # what the solver does: J^T J summed per joint (NormalEquations), J never stacked
+    out["assembly_fk_normal_equations"] = best_ms(
+        lambda: NormalEquations(blocks, model, data, q, sel.evaluate(model, data, q)).JtJ)
     r, J, _ = assemble()
     out["residual_rows"] = float(len(r))
 
@@ -311,14 +314,15 @@ class _Split:
 
 def _split_targets():
     import umr_pin.retarget.retargeter as rmod
-    import umr_pin.retarget.step as smod
     from umr_pin.retarget.contacts import SelfContactMapper
     from umr_pin.retarget.retargeter import Retargeter
     from umr_pin.retarget.targets import TargetMap
 
     return [(BoundPoints, "evaluate", "fk_jacobians"), (BoundPoints, "positions", "fk_jacobians"),
-            (smod, "normal_equations", "assembly"), (StepQP, "solve", "qp"), (FloorCollision, "rows", "collision"),
-            (SelfCollision, "rows", "collision"), (FloorPoints, "rows", "floor_points"),
+            (BoundPoints, "heights", "fk_jacobians"), (NormalEquations, "__init__", "assembly"),
+            (NormalEquations, "_compute", "assembly"), (StepQP, "solve_normal", "qp"),
+            (FloorCollision, "rows", "collision"), (SelfCollision, "rows", "collision"),
+            (FloorPoints, "rows", "floor_points"),
             (TargetMap, "chunk", "targets"), (rmod, "ground_map", "contacts"), (SelfContactMapper, "__call__", "contacts"),
             (rmod, "filter_trajectory", "filter"), (Retargeter, "project", "projection"),
             (Retargeter, "lock_contacts", "contact_lock")]

@@ -16,8 +16,9 @@ points they use.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
@@ -89,20 +90,26 @@ class LinkRows:
         normal row a of point i:    A = s_i [0, -(e_a^T [n_i]x)]
 
     so ``J^T J = sum_u G_u^T (sum_{k: slot_k = u} A_k^T A_k) G_u`` needs one 6 x 6 matrix per joint
-    instead of the (m, nv) matrix (:func:`normal_equations`).
+    instead of the (m, nv) matrix (:class:`NormalEquations`).
 
     Attributes:
         r: (m,) residual values.
         slot: (m,) int, row of ``G`` of each residual row.
-        A: (m, 6) coefficients.
         G: (U, 6, nv) the joint Jacobians ``slot`` refers to (shared by the blocks of one
             linearisation).
+        coefficients: a function returning ``A`` (m, 6), called on the first read of :attr:`A`
+            (a cost-only evaluation never builds it).
     """
 
     r: np.ndarray
     slot: np.ndarray
-    A: np.ndarray
     G: np.ndarray = field(repr=False)
+    coefficients: Callable[[], np.ndarray] = field(repr=False, compare=False)
+
+    @cached_property
+    def A(self) -> np.ndarray:
+        """(m, 6) coefficients."""
+        return self.coefficients()
 
     def jacobian(self) -> np.ndarray:
         """The dense (m, nv) Jacobian."""
@@ -114,16 +121,19 @@ def point_link_rows(kin: PointKinematics, residual: np.ndarray, sqrt_w: np.ndarr
     """:class:`LinkRows` of points ``kin`` (K of them): rows ``axes`` of each point's position
     (``kind="position"``) or normal (``"normal"``) Jacobian, scaled by ``sqrt_w`` (K,); ``residual``
     (K, len(axes)) already scaled.  Row order: point-major (point i owns rows i*len(axes)...)."""
-    K, a = len(kin.positions), len(axes)
-    vec = kin.offsets if kind == "position" else kin.normals
-    S = skew(vec)[:, list(axes), :]  # (K, a, 3)
-    A = np.zeros((K, a, 6))
-    if kind == "position":
-        A[:, np.arange(a), list(axes)] = 1.0
-    A[:, :, 3:] = -S
-    A *= sqrt_w[:, None, None]
-    return LinkRows(np.asarray(residual, dtype=float).reshape(-1), np.repeat(kin.slot, a), A.reshape(-1, 6),
-                    kin.link_jacobians)
+    a = len(axes)
+
+    def coefficients() -> np.ndarray:
+        vec = kin.offsets if kind == "position" else kin.normals
+        A = np.zeros((len(vec), a, 6))
+        if kind == "position":
+            A[:, np.arange(a), list(axes)] = 1.0
+        A[:, :, 3:] = -skew(vec)[:, list(axes), :]
+        A *= sqrt_w[:, None, None]
+        return A.reshape(-1, 6)
+
+    return LinkRows(np.asarray(residual, dtype=float).reshape(-1), np.repeat(kin.slot, a), kin.link_jacobians,
+                    coefficients)
 
 
 def stack_residuals(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
@@ -137,51 +147,85 @@ def stack_residuals(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin
     return np.concatenate(rs), np.concatenate(Js, axis=0)
 
 
+class NormalEquations:
+    """The stacked rows of residual blocks at one q as ``J^T J`` and ``J^T r``, without stacking J.
+
+    The residual values are evaluated on construction (:attr:`sum_squares`, :attr:`rows`); the
+    matrices on the first read of :attr:`JtJ` / :attr:`Jtr` (a caller that only needs the cost, such
+    as the check after a frame's last Gauss-Newton step, never pays for them).
+
+    Blocks with a ``link_rows(model, data, q, kin)`` method (the point blocks) are summed per joint:
+    for joint u with rows k, ``M_u = sum A_k^T A_k`` (6, 6) and ``b_u = sum A_k^T r_k``, then
+    ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u`` (:class:`LinkRows`); the other
+    blocks add ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
+    :func:`stack_residuals` up to rounding.
+    """
+
+    def __init__(self, blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
+                 kin: PointKinematics | None = None) -> None:
+        self.nv = model.nv
+        self._factored: dict[int, list[LinkRows]] = {}
+        self._dense: list[tuple[np.ndarray, np.ndarray]] = []
+        ss, rows = 0.0, 0
+        for b in blocks:
+            lr = b.link_rows(model, data, q, kin) if hasattr(b, "link_rows") else None
+            if lr is not None:
+                self._factored.setdefault(id(lr.G), []).append(lr)
+                r = lr.r
+            else:
+                r, J = b.residual(model, data, q, kin)
+                self._dense.append((r, J))
+            ss += float(r @ r)
+            rows += len(r)
+        #: ||r||^2 of the stacked rows, and their number
+        self.sum_squares, self.rows = ss, rows
+
+    @property
+    def JtJ(self) -> np.ndarray:
+        """(nv, nv) ``J^T J``."""
+        return self._matrices[0]
+
+    @property
+    def Jtr(self) -> np.ndarray:
+        """(nv,) ``J^T r``."""
+        return self._matrices[1]
+
+    @cached_property
+    def _matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._compute()
+
+    def _compute(self) -> tuple[np.ndarray, np.ndarray]:
+        nv = self.nv
+        JtJ, Jtr = np.zeros((nv, nv)), np.zeros(nv)
+        for r, J in self._dense:
+            JtJ += J.T @ J
+            Jtr += J.T @ r
+        for group in self._factored.values():
+            G = group[0].G
+            r = np.concatenate([g.r for g in group])
+            slot = np.concatenate([g.slot for g in group])
+            A = np.concatenate([g.A for g in group])
+            order = np.argsort(slot, kind="stable")
+            slot, A, r = slot[order], A[order], r[order]
+            starts = np.flatnonzero(np.r_[True, slot[1:] != slot[:-1]]) if len(slot) else np.zeros(0, np.int64)
+            ends = np.append(starts[1:], len(slot))
+            M = np.empty((len(starts), 6, 6))
+            b = np.empty((len(starts), 6))
+            for k, (s0, s1) in enumerate(zip(starts.tolist(), ends.tolist())):  # ~30 joints
+                a = A[s0:s1]
+                M[k] = a.T @ a
+                b[k] = a.T @ r[s0:s1]
+            Gs = G[slot[starts]]
+            Gf = Gs.reshape(-1, nv)
+            JtJ += Gf.T @ (M @ Gs).reshape(-1, nv)
+            Jtr += Gf.T @ b.reshape(-1)
+        return 0.5 * (JtJ + JtJ.T), Jtr
+
+
 def normal_equations(blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
                      kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """``(J^T J (nv, nv), J^T r (nv,), ||r||^2, rows)`` of the stacked ``blocks`` without stacking J.
-
-    Blocks with a ``link_rows(model, data, q, kin)`` method that returns :class:`LinkRows` (point
-    blocks reading the shared ``kin``) are summed per joint: for joint u with rows k,
-    ``M_u = sum A_k^T A_k`` (6, 6) and ``b_u = sum A_k^T r_k``, then
-    ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u``; the other blocks add
-    ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
-    :func:`stack_residuals` (up to rounding); on G1 (3222 rows, 29 joints) 0.2 ms instead of the
-    dense rows and their product.
-    """
-    nv = model.nv
-    JtJ, Jtr = np.zeros((nv, nv)), np.zeros(nv)
-    ss, rows = 0.0, 0
-    factored: dict[int, list[LinkRows]] = {}
-    for b in blocks:
-        lr = b.link_rows(model, data, q, kin) if hasattr(b, "link_rows") else None
-        if lr is not None:
-            factored.setdefault(id(lr.G), []).append(lr)
-            continue
-        r, J = b.residual(model, data, q, kin)
-        JtJ += J.T @ J
-        Jtr += J.T @ r
-        ss += float(r @ r)
-        rows += len(r)
-    for group in factored.values():
-        G = group[0].G
-        r = np.concatenate([g.r for g in group])
-        slot = np.concatenate([g.slot for g in group])
-        A = np.concatenate([g.A for g in group])
-        ss += float(r @ r)
-        rows += len(r)
-        order = np.argsort(slot, kind="stable")
-        slot, A, r = slot[order], A[order], r[order]
-        links, start = np.unique(slot, return_index=True)
-        ends = np.append(start[1:], len(slot))
-        M = np.empty((len(links), 6, 6))
-        bvec = np.empty((len(links), 6))
-        for k, (s0, s1) in enumerate(zip(start.tolist(), ends.tolist())):
-            a = A[s0:s1]
-            M[k] = a.T @ a
-            bvec[k] = a.T @ r[s0:s1]
-        Gs = G[links]
-        Gf = Gs.reshape(-1, nv)
-        JtJ += Gf.T @ (M @ Gs).reshape(-1, nv)
-        Jtr += Gf.T @ bvec.reshape(-1)
-    return 0.5 * (JtJ + JtJ.T), Jtr, ss, rows
+    """``(J^T J (nv, nv), J^T r (nv,), ||r||^2, rows)`` of the stacked ``blocks``
+    (:class:`NormalEquations`, evaluated at once); on G1 (3222 rows, 29 joints) 0.8 instead of
+    1.3 ms for the dense rows and their product."""
+    ne = NormalEquations(blocks, model, data, q, kin)
+    return ne.JtJ, ne.Jtr, ne.sum_squares, ne.rows

@@ -2,7 +2,7 @@
 
 Iteration k at q_k:
   1. J^T J, J^T r of the residual blocks at q_k (sharing one bound-point kinematics pass; the point
-     blocks summed per joint, :func:`~umr_pin.retarget.blocks.normal_equations`);
+     blocks summed per joint, :class:`~umr_pin.retarget.blocks.NormalEquations`);
   2. lb, ub = joint-limit bounds; rows = constraint blocks linearised at q_k;
   3. dq = StepQP.solve_normal(J^T J, J^T r, lb, ub, rows)     (see :mod:`umr_pin.retarget.qp`);
   4. q_{k+1} = clamp(pin.integrate(q_k, dq)).
@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import ConfigError
-from umr_pin.retarget.blocks import ResidualBlock, normal_equations
+from umr_pin.retarget.blocks import NormalEquations, ResidualBlock
 from umr_pin.retarget.constraints import ConstraintRows, JointLimits
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 from umr_pin.retarget.qp import QPSettings, StepQP
@@ -86,14 +86,13 @@ class Linearisation:
     """The residual blocks at one q.
 
     Attributes:
-        JtJ: (nv, nv) ``J^T J`` of the stacked rows.
-        Jtr: (nv,) ``J^T r``.
+        equations: their :class:`~umr_pin.retarget.blocks.NormalEquations` (``J^T J`` and ``J^T r``
+            are formed when the step reads them: not after a frame's last iteration).
         cost: mean squared residual row (0 without rows).
         kin: the shared bound-point kinematics at q (or ``None``).
     """
 
-    JtJ: np.ndarray
-    Jtr: np.ndarray
+    equations: NormalEquations
     cost: float
     kin: PointKinematics | None
 
@@ -136,8 +135,8 @@ class FrameSolver:
                   points: BoundPoints | None = None) -> Linearisation:
         """The :class:`Linearisation` at ``q``; its ``kin`` is the shared kinematics of ``points``."""
         kin = self.kinematics(q, points) if points is not None else None
-        JtJ, Jtr, ss, rows = normal_equations(residuals, self.model, self.data, q, kin)
-        return Linearisation(JtJ, Jtr, ss / rows if rows else 0.0, kin)
+        ne = NormalEquations(residuals, self.model, self.data, q, kin)
+        return Linearisation(ne, ne.sum_squares / ne.rows if ne.rows else 0.0, kin)
 
     def step(self, q: np.ndarray, residuals: Sequence[ResidualBlock], constraints: Sequence[ConstraintBlock] = (),
              points: BoundPoints | None = None, linearisation: Linearisation | None = None):
@@ -145,7 +144,7 @@ class FrameSolver:
         lin = linearisation if linearisation is not None else self.linearise(q, residuals, points)
         lb, ub = self.limits.bounds(self.model, q)
         rows = [c.rows(self.model, self.data, q, lin.kin) for c in constraints]
-        res = self.qp.solve_normal(lin.JtJ, lin.Jtr, lb, ub, rows)
+        res = self.qp.solve_normal(lin.equations.JtJ, lin.equations.Jtr, lb, ub, rows)
         q_next = self.limits.clamp(self.model, pin.integrate(self.model, q, res.dq))
         return pin.normalize(self.model, q_next), res, lin.cost
 
