@@ -28,6 +28,7 @@ import pinocchio as pin
 
 from umr_pin.correspondence.binding import interpolate, vertex_normals
 from umr_pin.errors import InputError
+from umr_pin.robot.kinematics import joint_placements
 from umr_pin.sources.segments import SEGMENTS, adjacency_matrix
 
 
@@ -102,8 +103,8 @@ def fidelity(robot, qs: np.ndarray, source, source_ids: np.ndarray, corr: PointC
         for k in range(len(ids)):
             t = len(errs)
             pin.forwardKinematics(model, data, np.asarray(qs[t], dtype=float))
-            R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])[joint]
-            o = np.stack([data.oMi[j].translation for j in range(model.njoints)])[joint]
+            R, o = joint_placements(data, np.arange(model.njoints))
+            R, o = R[joint], o[joint]
             p = np.einsum("nij,nj->ni", R, corr.robot_local) + o
             errs.append(np.linalg.norm(p - y[k], axis=1) / H)
             pairs = _contact_pairs(y[k], seg_all, allowed, contact_dist)

@@ -23,6 +23,7 @@ import pinocchio as pin
 from scipy.spatial import ConvexHull, QhullError
 
 from umr_pin.errors import InputError
+from umr_pin.robot.kinematics import joint_placements as placements_now
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +50,7 @@ class HullPoints:
     def world(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
         """(P, 3) world positions of the points at configuration ``q`` (nq,)."""
         pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
-        R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])
-        t = np.stack([data.oMi[j].translation for j in range(model.njoints)])
+        R, t = placements_now(data, np.arange(model.njoints))
         return np.einsum("pij,pj->pi", R[self.joint], self.local) + t[self.joint]
 
     def world_trajectory(self, model: pin.Model, qs: np.ndarray) -> np.ndarray:
@@ -80,12 +80,10 @@ def joint_placements(model: pin.Model, qs: np.ndarray) -> tuple[np.ndarray, np.n
     qs = np.asarray(qs, dtype=float)
     R = np.empty((len(qs), model.njoints, 3, 3))
     o = np.empty((len(qs), model.njoints, 3))
+    every = np.arange(model.njoints)
     for t, q in enumerate(qs):
         pin.forwardKinematics(model, data, q)
-        for j in range(model.njoints):
-            M = data.oMi[j]
-            R[t, j] = M.rotation
-            o[t, j] = M.translation
+        R[t], o[t] = placements_now(data, every)
     return R, o
 
 

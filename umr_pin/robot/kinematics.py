@@ -19,6 +19,10 @@ import numpy as np
 import pinocchio as pin
 
 
+#: Up to this many joints :func:`joint_placements` reads ``data.oMi`` joint by joint.
+PLACEMENTS_ONE_BY_ONE = 18
+
+
 def skew(a: np.ndarray) -> np.ndarray:
     """Cross-product matrices (N, 3, 3) of vectors (N, 3): ``skew(a)[n] @ b == cross(a[n], b)``."""
     a = np.asarray(a, dtype=float).reshape(-1, 3)
@@ -39,7 +43,13 @@ def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray,
     ids = np.asarray(joint_ids).tolist()
     if not ids:
         return np.zeros((0, 3, 3)), np.zeros((0, 3))
-    H = np.stack([data.oMi[j].homogeneous for j in ids])
+    if len(ids) > PLACEMENTS_ONE_BY_ONE:
+        # ``data.oMi`` is a fresh copy of the whole vector on every attribute access: one copy
+        # iterated (27 us on G1's 31 joints, whatever the subset) beats one access per joint
+        # (~1.7 us each: 52 us for 30 joints, 18.5 us for 13)
+        H = np.array([M.homogeneous for M in data.oMi])[ids]
+    else:
+        H = np.stack([data.oMi[j].homogeneous for j in ids])
     return H[:, :3, :3], H[:, :3, 3]
 
 

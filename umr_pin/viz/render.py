@@ -25,6 +25,7 @@ import pinocchio as pin
 from scipy.spatial import ConvexHull, QhullError
 
 from umr_pin.io.atomic import write_with
+from umr_pin.robot.kinematics import joint_placements
 from umr_pin.viz.plots import figure, save_figure
 
 ROBOT_COLOR = np.array([0.62, 0.68, 0.78])
@@ -60,8 +61,7 @@ class RobotRenderMesh:
     def triangles(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
         """(F, 3, 3) world triangles at ``q``."""
         pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
-        R = np.stack([data.oMi[j].rotation for j in range(model.njoints)])
-        t = np.stack([data.oMi[j].translation for j in range(model.njoints)])
+        R, t = joint_placements(data, np.arange(model.njoints))
         world = np.einsum("vij,vj->vi", R[self.joint], self.local) + t[self.joint]
         return world[self.faces]
 
