@@ -12,7 +12,7 @@ import pytest
 
 from umr_pin.io.result import RetargetResult
 from umr_pin.retarget.constraints import FloorPoints
-from umr_pin.retarget.retargeter import Retargeter, _OncePerFrame, link_hull_corners
+from umr_pin.retarget.retargeter import Retargeter, _OncePerFrame, held_in_time_order, link_hull_corners
 from umr_pin.retarget.settings import PostprocessSettings, RetargetSettings
 from umr_pin.sources.motion import SurfaceMotion
 
@@ -231,6 +231,16 @@ def test_hull_corners_find_the_lowest_point_of_the_geometry(scene, rng):
         exact = hp.world(robot.model, data, q)[:, 2].min()
         pin.forwardKinematics(robot.model, data, q)
         assert 0.0 <= scene.hull.positions(data)[:, 2].min() - exact < 2e-3
+
+
+def test_held_sets_in_time_order_take_the_backward_set_of_the_frame_before():
+    a = lambda *v: np.array(v, dtype=np.int64)
+    fwd = [a(), a(1), a(1, 2), a(2), a()]
+    bwd = [a(7), a(8), a(9), a(6), a(5)]
+    got = held_in_time_order(fwd, bwd, np.array([1, 1, 0, 1, 0]))
+    # frame 0 (backward): nothing against a frame before it; frame 1 (backward): the backward set
+    # of frame 0 (held against frame 1); frame 2 (forward): its own; frame 3 (backward): frame 2's
+    assert [g.tolist() for g in got] == [[], [7], [1, 2], [9], []]
 
 
 def test_contact_lock_holds_a_creeping_foot_and_keeps_the_hard_rows(scene, sequential):

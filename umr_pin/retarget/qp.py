@@ -57,6 +57,9 @@ FLAG_RELAXED = 4
 #: Row counts of the working-set solver objects (the last one is ``max_rows``).
 WORKING_SET_SIZES = (0, 8, 16, 32, 64, 128)
 
+#: Slack variables of a relaxed QP come in multiples of this many (a few reusable solver shapes).
+SLACK_PAD = 32
+
 #: A working-set row this close to its bound (m or rad) at the solution starts the next problem's set.
 WORKING_SET_NEAR = 1e-4
 
@@ -345,22 +348,30 @@ class StepQP:
                 ok = _violation(C, lo, up, x) <= self.settings.feasibility_tol and \
                     _box_violation(lb, ub, x) <= self.settings.feasibility_tol
             return x, np.zeros(0), status, ok
+        # one slack per row of the mask, their number padded to a multiple of SLACK_PAD (a few
+        # reusable solver shapes); the padding slacks are free, decoupled variables that stay 0
+        # (fixing them with a [0, 0] box made ProxSuite crawl)
         m = len(lo)
-        n = nv + m
+        rows = np.flatnonzero(slack)
+        k = len(rows)
+        n = nv + SLACK_PAD * max(1, -(-k // SLACK_PAD))
         Hs = np.zeros((n, n))
         Hs[:nv, :nv] = Hl
         Hs[np.arange(nv, n), np.arange(nv, n)] = self.settings.slack_cost if slack_cost is None else slack_cost
-        gs = np.concatenate([g, np.zeros(m)])
-        # only relaxable rows are coupled to their slack; the other slacks are free, decoupled
-        # variables that stay 0 (fixing them with a [0, 0] box made ProxSuite crawl)
-        Cs = np.hstack([C, np.diag(slack.astype(float))])
-        lbs = np.concatenate([lb, np.full(m, -np.inf)])
-        ubs = np.concatenate([ub, np.full(m, np.inf)])
-        x, status, ok = self._solver(n, m).solve(Hs, gs, Cs, lo, up, lbs, ubs)
+        gs = np.concatenate([g, np.zeros(n - nv)])
+        Cs = np.zeros((m, n))
+        Cs[:, :nv] = C
+        Cs[rows, nv + np.arange(k)] = 1.0
+        lbs = np.concatenate([lb, np.full(n - nv, -np.inf)])
+        ubs = np.concatenate([ub, np.full(n - nv, np.inf)])
+        if self.settings.working_set:
+            x, status, ok = self._working_set(Hs, gs, Cs, lo, up, lbs, ubs)
+        else:
+            x, status, ok = self._solver(n, m).solve(Hs, gs, Cs, lo, up, lbs, ubs)
         if ok:
             ok = _violation(Cs, lo, up, x) <= self.settings.feasibility_tol and \
                 _box_violation(lbs, ubs, x) <= self.settings.feasibility_tol
-        return x[:nv], x[nv:][slack], status, ok
+        return x[:nv], x[nv:nv + k], status, ok
 
     def _working_set(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
         """The QP over the rows that matter: solve with the working set W (box always on), add every
@@ -376,16 +387,17 @@ class StepQP:
         the multiplier sign check).
         """
         tol = self.settings.eps_abs
+        n = len(g)  # nv, or nv + slacks
         finite = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
         W = self._ws_hint[np.isin(self._ws_hint, finite)] if self._ws_hint is not None else finite[:0]
         Cf, lof, upf = C[finite], lo[finite], up[finite]
         sizes = [m for m in WORKING_SET_SIZES if m < len(lo)] + [len(lo)]
         while True:
             m = next(k for k in sizes if k >= len(W))
-            Cw = np.zeros((m, self.nv))
+            Cw = np.zeros((m, n))
             low, upw = np.full(m, -np.inf), np.full(m, np.inf)
             Cw[:len(W)], low[:len(W)], upw[:len(W)] = C[W], lo[W], up[W]
-            x, status, ok = self._solver(self.nv, m).solve(H, g, Cw, low, upw, lb, ub)
+            x, status, ok = self._solver(n, m).solve(H, g, Cw, low, upw, lb, ub)
             if not ok:
                 return x, status, ok
             Cx = Cf @ x

@@ -198,6 +198,25 @@ class _OncePerFrame:
         return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids, r.optional)
 
 
+def held_in_time_order(forward: list[np.ndarray], backward: list[np.ndarray], choice: np.ndarray) -> list[np.ndarray]:
+    """The points the contact lock holds at each frame t (against frame t - 1) of a merged
+    bidirectional trajectory.
+
+    The forward pass held frame t's points against frame t - 1, the backward pass against frame
+    t + 1: for the step from t - 1 to t that is the backward pass's set of frame t - 1.  Frame t
+    takes the set of the pass the merge chose for it (``choice`` (T,), 1 = backward); the first
+    frame holds nothing from the backward pass.  (Frame t's own backward set held a foot against
+    the frame BEFORE it had landed: 124 of the G1 demo's lock QPs could not meet the rows.)
+    """
+    out = []
+    for t, c in enumerate(np.asarray(choice).tolist()):
+        if not c:
+            out.append(forward[t])
+        else:
+            out.append(backward[t - 1] if t > 0 else np.zeros(0, dtype=np.int64))
+    return out
+
+
 def _even_step(ids: np.ndarray) -> int:
     """The common step of frame ids ``ids`` when they are evenly spaced and increasing, else 1."""
     steps = np.diff(ids)
@@ -612,8 +631,7 @@ class Retargeter:
         if st.postprocess.filter and len(Q) > 3:
             Q = filter_trajectory(self.model, Q, st.filter, self.limits)
             if st.postprocess.contact_lock:
-                held = fwd.held if st.mode != "bidirectional" else \
-                    [b if c else f for f, b, c in zip(fwd.held, bwd.held, dp.choice)]
+                held = fwd.held if st.mode != "bidirectional" else held_in_time_order(fwd.held, bwd.held, dp.choice)
                 Q, locked = self.lock_contacts(Q, held, ids, float(motion.fps))
                 extras["locked"] = locked
         if st.postprocess.project:
