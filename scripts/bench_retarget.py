@@ -36,6 +36,12 @@ distances read only the links near the floor: -> 117), the self-contact map on i
 working set (of ~210 rows median 5 active; 79-82 -> 98-100 frames/s without the lock):
 ``scripts/bench.py`` measured 84 frames/s sequential, 41 bidirectional.
 
+2026-12-17, session 5: point rows factored per joint (normal equations from 6 x 6 sums, formed only
+when a step reads them), a distance bound that skips far self pairs, one copy of ``data.oMi`` per
+placement read, relaxed QPs through the working set and the bidirectional lock's held sets fixed:
+``scripts/bench.py`` measured 91 frames/s sequential, 47 bidirectional (interleaved with the code
+before: 92-97 against 83-90 sequential).
+
 The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
 work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
