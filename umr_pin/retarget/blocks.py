@@ -11,7 +11,13 @@ scaled by ``sqrt(w)``, so the block contributes ``w * (raw residual)^2`` to ``||
 Blocks that read bound points accept an optional :class:`~umr_pin.retarget.points.PointKinematics`
 ``kin`` computed once at ``q`` for ALL points of ``points`` (so five blocks of one linearisation share
 one Jacobian pass); when ``kin`` is absent or belongs to another point set they evaluate only the
-points they use.
+points they use.  Point blocks also offer
+
+    link_rows(model, data, q, kin=None) -> LinkRows
+
+the same rows with each Jacobian row factored through its joint's Jacobian, which
+:class:`NormalEquations` (what the solver reads) sums per joint; their ``residual`` is built from
+it, so the finite-difference tests of ``residual`` check the factored rows too.
 """
 
 from __future__ import annotations

@@ -255,8 +255,7 @@ class BoundPoints:
             Rn = R[inv]
             p = (Rn @ c[:, :, None])[:, :, 0] + o[inv]
             n = (Rn @ m[:, :, None])[:, :, 0]
-        kin = PointKinematics(p, n, inv, link_jacobians(model, data, uniq), o, self if idx is None else None)
-        return kin
+        return PointKinematics(p, n, inv, link_jacobians(model, data, uniq), o, self if idx is None else None)
 
     # --- Pinocchio frames -----------------------------------------------------------------
     def add_frames(self, model: pin.Model, prefix: str = "bound_point") -> np.ndarray:

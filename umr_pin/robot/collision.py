@@ -65,7 +65,7 @@ class FloorDistances(NamedTuple):
 
 
 class SelfDistances(NamedTuple):
-    """Signed distances of the self pairs whose bounding spheres are within the threshold.
+    """Signed distances of the self pairs that may be closer than the threshold (every closer pair).
 
     Attributes:
         pairs: (m, 2) object indices (a, b) into :attr:`CollisionSet.objects`.
@@ -214,6 +214,7 @@ class CollisionSet:
             req.enable_signed_distance = True
         self._pin_data = model.createData()
         self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
+        self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
         self._pair_index = self._pair_offset + np.flatnonzero(keep)
@@ -326,9 +327,9 @@ class CollisionSet:
             phi >= phi_0 - delta_a - delta_b,    delta_k = |c_k - c_k,0| + r_k theta_k,
 
         where ``delta_k`` bounds how far any point of object k moved since then (sphere centre c_k,
-        radius r_k, rotation angle theta_k of R_k,0^T R_k).  On the G1 demo about half of the pairs
-        the spheres let through are farther than 0.1 m, and consecutive queries move the links by
-        millimetres, so most of those are skipped.
+        radius r_k, rotation angle theta_k of R_k,0^T R_k).  On the G1 demo the spheres let ~108
+        pairs through at 0.1 m, ~49 are closer; the bound skips ~21 of the others per query (87
+        computed).
         """
         if update:
             self.update(q)

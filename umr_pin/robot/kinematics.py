@@ -53,6 +53,17 @@ def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray,
     return H[:, :3, :3], H[:, :3, 3]
 
 
+def link_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> np.ndarray:
+    """LOCAL_WORLD_ALIGNED Jacobians ``[J_lin; J_ang]`` (K, 6, nv) of ``joint_ids`` (K,).
+
+    Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
+    """
+    J = np.empty((len(joint_ids), 6, model.nv))
+    for k, j in enumerate(np.asarray(joint_ids).tolist()):
+        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
+    return J
+
+
 def stacked_joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """LOCAL_WORLD_ALIGNED Jacobians of ``joint_ids`` (K,) as (J_lin, J_ang), each (K, 3, nv).
 
@@ -73,17 +84,6 @@ def joint_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> 
     uniq = np.unique(np.asarray(joint_ids, dtype=np.int64))
     J_lin, J_ang = stacked_joint_jacobians(model, data, uniq)
     return uniq, np.concatenate([J_lin, J_ang], axis=1)
-
-
-def link_jacobians(model: pin.Model, data: pin.Data, joint_ids: np.ndarray) -> np.ndarray:
-    """LOCAL_WORLD_ALIGNED Jacobians ``[J_lin; J_ang]`` (K, 6, nv) of ``joint_ids`` (K,).
-
-    Needs ``pin.computeJointJacobians(model, data, q)`` to have run on ``data``.
-    """
-    J = np.empty((len(joint_ids), 6, model.nv))
-    for k, j in enumerate(np.asarray(joint_ids).tolist()):
-        J[k] = pin.getJointJacobian(model, data, j, pin.LOCAL_WORLD_ALIGNED)
-    return J
 
 
 def offset_point_jacobians(G: np.ndarray, offsets: np.ndarray) -> np.ndarray:
