@@ -130,7 +130,7 @@ class BoundPoints:
         uniq, inv = np.unique(jid, return_inverse=True)
         object.__setattr__(self, "_uniq", uniq)
         object.__setattr__(self, "_inv", inv)
-        order = np.argsort(inv, kind="stable")  # points grouped by parent joint, for _rigid_transform
+        order = np.argsort(inv, kind="stable")  # points grouped by parent joint, for _world
         object.__setattr__(self, "_order", order)
         object.__setattr__(self, "_starts", np.searchsorted(inv[order], np.arange(len(uniq) + 1)))
         # per parent joint, a bounding sphere of its points (centre in the joint frame, radius)
@@ -174,15 +174,18 @@ class BoundPoints:
         renumber = np.cumsum(present) - 1
         return self._uniq[present], renumber[slot], self.local_positions[idx], self.local_normals[idx]
 
-    def _rigid_transform(self, data: pin.Data, local: np.ndarray, translate: bool,
-                         placements: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """R_j x + o_j (or R_j x) of every point, one (n_j, 3) @ (3, 3) product per parent joint.
+    def _world(self, R: np.ndarray, o: np.ndarray, inv: np.ndarray, local: np.ndarray, translate: bool,
+               whole: bool) -> np.ndarray:
+        """R_j x + o_j (or R_j x) of points ``local`` (N, 3) on the joints ``inv`` indexes in the
+        placements ``R``, ``o`` (from :meth:`_select` and :func:`joint_placements`).
 
-        Grouping by joint (contiguous slices of the joint-sorted points, one scatter at the end) is
-        3x faster than a batched (N, 3, 3) @ (N, 3, 1) product for 4096 points.  ``placements``:
-        ``joint_placements(data, self._uniq)`` when the caller has them.
+        ``whole``: ``local`` is every point of the set in order, transformed with one (n_j, 3) @
+        (3, 3) product per parent joint (contiguous slices of the joint-sorted points, one scatter at
+        the end: 3x faster than a batched (N, 3, 3) @ (N, 3, 1) product for 4096 points).
         """
-        R, o = joint_placements(data, self._uniq) if placements is None else placements
+        if not whole:
+            out = (R[inv] @ local[:, :, None])[:, :, 0]
+            return out + o[inv] if translate else out
         srt = local[self._order]
         st = self._starts
         for k in range(len(self._uniq)):
@@ -208,11 +211,9 @@ class BoundPoints:
 
     def positions(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World positions (N, 3), metres, from ``data.oMi`` (run ``pin.forwardKinematics`` first)."""
-        if idx is None:
-            return self._rigid_transform(data, self.local_positions, True)
         uniq, inv, c, _ = self._select(idx)
         R, o = joint_placements(data, uniq)
-        return (R[inv] @ c[:, :, None])[:, :, 0] + o[inv]
+        return self._world(R, o, inv, c, True, idx is None)
 
     def heights(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World heights z (N,), metres, from ``data.oMi``: the third coordinate of :meth:`positions`
@@ -223,11 +224,9 @@ class BoundPoints:
 
     def normals(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World unit normals (N, 3) from ``data.oMi``."""
-        if idx is None:
-            return self._rigid_transform(data, self.local_normals, False)
         uniq, inv, _, m = self._select(idx)
-        R, _ = joint_placements(data, uniq)
-        return (R[inv] @ m[:, :, None])[:, :, 0]
+        R, o = joint_placements(data, uniq)
+        return self._world(R, o, inv, m, False, idx is None)
 
     def jacobians(self, model: pin.Model, data: pin.Data,
                   idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -249,12 +248,7 @@ class BoundPoints:
             pin.computeJointJacobians(model, data, q)
         uniq, inv, c, m = self._select(idx)
         R, o = joint_placements(data, uniq)
-        if idx is None:  # grouped by joint: one (n_j, 3) @ (3, 3) product per joint
-            p, n = self._rigid_transform(data, c, True, (R, o)), self._rigid_transform(data, m, False, (R, o))
-        else:
-            Rn = R[inv]
-            p = (Rn @ c[:, :, None])[:, :, 0] + o[inv]
-            n = (Rn @ m[:, :, None])[:, :, 0]
+        p, n = self._world(R, o, inv, c, True, idx is None), self._world(R, o, inv, m, False, idx is None)
         return PointKinematics(p, n, inv, link_jacobians(model, data, uniq), o, self if idx is None else None)
 
     # --- Pinocchio frames -----------------------------------------------------------------
