@@ -115,6 +115,21 @@ def test_working_set_gives_the_full_qp_answer_with_fewer_rows(rng):
     assert min(sizes) < 150 and all(n in (*WORKING_SET_SIZES, 200) for n in sizes)
 
 
+
+def test_working_set_adds_the_most_violated_rows_first(rng):
+    """100 nested rows x_10 >= 1 - 0.001 i (a foot's floor points: all violated by the free step,
+    one binding): the working set takes the most violated few, not all 100, and gets the answer."""
+    r, J = problem(rng, scale=0.1)
+    A = np.zeros((100, NV))
+    A[:, 10] = 1.0
+    rows = [ConstraintRows(A, 1.0 - 0.001 * np.arange(100), np.full(100, np.inf), "floor", ids=np.arange(100))]
+    qp = StepQP(NV, settings=QPSettings(max_rows=128, trust_radius=np.inf))
+    got = qp.solve(r, J, rows=rows)
+    ref = StepQP(NV, settings=QPSettings(max_rows=128, trust_radius=np.inf, working_set=False)).solve(r, J, rows=rows)
+    np.testing.assert_allclose(got.dq, ref.dq, atol=1e-6)
+    assert abs(got.dq[10] - 1.0) < 1e-6
+    assert max(n_in for _, n_in in qp._solvers) == WORKING_SET_SIZES[1]  # 8 rows at most, no 128-row QP
+
 def test_infeasible_rows_fall_back_to_slack(rng):
     r, J = problem(rng, scale=0.1)
     e0 = np.zeros((1, NV))

@@ -60,6 +60,9 @@ WORKING_SET_SIZES = (0, 8, 16, 32, 64, 128)
 #: Slack variables of a relaxed QP come in multiples of this many (a few reusable solver shapes).
 SLACK_PAD = 32
 
+#: Most rows a working-set round adds (the most violated ones; a few usually lift the rest).
+WORKING_SET_ADD = 8
+
 #: A working-set row this close to its bound (m or rad) at the solution starts the next problem's set.
 WORKING_SET_NEAR = 1e-4
 
@@ -374,8 +377,9 @@ class StepQP:
         return x[:nv], x[nv:nv + k], status, ok
 
     def _working_set(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
-        """The QP over the rows that matter: solve with the working set W (box always on), add every
-        row the solution violates (by more than ``eps_abs``), repeat.  W starts from the rows of
+        """The QP over the rows that matter: solve with the working set W (box always on), add the
+        rows the solution violates (by more than ``eps_abs``; the :data:`WORKING_SET_ADD` most
+        violated), repeat.  W starts from the rows of
         the previous call of the same :meth:`solve` (the trust-region search and the fallbacks
         repeat one problem) and is padded to the next of :data:`WORKING_SET_SIZES` so that a few
         reusable, warm-started solver objects serve every size.
@@ -384,7 +388,10 @@ class StepQP:
         (the cost is strictly convex, so the KKT point is unique).  On the G1 demo about 210 rows
         are stacked per step and median 5 (at most 32) are active at the optimum; 1.4 ProxSuite
         runs per step, mostly with 8-32 rows; Stage II 98-100 instead of 79-82 frames/s (both with
-        the multiplier sign check).
+        the multiplier sign check).  A planted foot's free step violates ~60 floor-point rows of
+        which ~18 end active: adding all made 64- and 128-row QPs (0.5 and 1 ms per solve against
+        0.1-0.3 ms for 8-32 rows); the 8 most violated at a time: 173 -> 103 such solves on the G1
+        demo, ProxSuite time 0.30 -> 0.24 s, 5-8 % more frames/s (interleaved runs).
         """
         tol = self.settings.eps_abs
         n = len(g)  # nv, or nv + slacks
@@ -401,8 +408,13 @@ class StepQP:
             if not ok:
                 return x, status, ok
             Cx = Cf @ x
-            bad = finite[(lof - Cx > tol) | (Cx - upf > tol)]
-            bad = bad[~np.isin(bad, W)]
+            excess = np.maximum(lof - Cx, Cx - upf)
+            viol = excess > tol
+            bad = finite[viol]
+            keep = ~np.isin(bad, W)
+            bad, excess = bad[keep], excess[viol][keep]
+            if len(bad) > WORKING_SET_ADD:
+                bad = bad[np.argsort(-excess)[:WORKING_SET_ADD]]
             if not len(bad) or len(W) >= len(lo):
                 # the next problem starts from the rows active here (slack < WORKING_SET_NEAR)
                 cw = C[W] @ x
