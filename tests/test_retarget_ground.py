@@ -147,3 +147,27 @@ def test_anchor_is_renewed_when_its_source_point_creeps_past_the_drift():
     np.testing.assert_allclose(tr.update([0], robot(0.03), robot(1.04)), [[0.02, 0.0, 0.0]])
     # without source positions (or drift = inf) an anchor is never renewed
     assert np.allclose(AnchorTracker(drift=0.02).update([0], robot(0.5)), [[0.5, 0.0, 0.0]])
+
+
+def test_anchor_tracker_matches_the_per_point_rule_on_random_sets(rng):
+    """The vectorised tracker against the rule written point by point (module docstring): random
+    anchored sets entering and leaving, creeping sources, some frames without heights."""
+    from umr_pin.retarget.ground import AnchorTracker
+
+    tr = AnchorTracker(z_floor=0.02, drift=0.05)
+    anchors, sources = {}, {}
+    for t in range(60):
+        active = np.sort(rng.choice(30, size=rng.integers(0, 20), replace=False))
+        cur, src = rng.normal(size=(len(active), 3)), rng.normal(scale=0.03, size=(len(active), 3))
+        heights = rng.uniform(0, 0.05, size=len(active)) if t % 3 else None
+        for i in [i for i in anchors if i not in set(active.tolist())]:
+            del anchors[i], sources[i]
+        want = np.empty((len(active), 3))
+        for k, i in enumerate(active.tolist()):
+            if i not in anchors or np.linalg.norm(src[k, :2] - sources[i]) > 0.05:
+                anchors[i] = np.array([*cur[k, :2], 0.02 if heights is None else heights[k]])
+                sources[i] = src[k, :2]
+            want[k] = anchors[i]
+        np.testing.assert_array_equal(tr.update(active[::-1], cur[::-1], src[::-1],
+                                                None if heights is None else heights[::-1]), want[::-1])
+        assert set(tr.anchors) == set(anchors)

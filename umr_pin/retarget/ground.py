@@ -177,17 +177,24 @@ class AnchorTracker:
     was set: a source foot that creeps (a shuffle, a pivot) is followed in steps of at most
     ``drift`` instead of being left behind for as long as it stays slow.
 
+    The state is three arrays over the anchored points, sorted by point index (one vectorised
+    update a frame instead of a Python loop over its ~40 anchored points).
+
     Attributes:
         z_floor: floor height, metres.
         drift: horizontal source displacement (m) that renews an anchor; ``inf``: never (reference).
-        anchors: point index -> (3,) anchor position, metres (the state).
-        sources: point index -> (2,) source xy when its anchor was set, metres.
     """
 
     z_floor: float = 0.0
     drift: float = float("inf")
-    anchors: dict[int, np.ndarray] = field(default_factory=dict)
-    sources: dict[int, np.ndarray] = field(default_factory=dict)
+    _index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64), repr=False)
+    _anchor: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    _source: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)  # NaN: not given
+
+    @property
+    def anchors(self) -> dict[int, np.ndarray]:
+        """Point index -> (3,) anchor position (metres) of the anchored points (a copy)."""
+        return {int(i): a.copy() for i, a in zip(self._index, self._anchor)}
 
     def update(self, active: np.ndarray, current: np.ndarray, source: np.ndarray | None = None,
                heights: np.ndarray | None = None) -> np.ndarray:
@@ -199,25 +206,24 @@ class AnchorTracker:
         """
         active = np.asarray(active, dtype=np.int64).reshape(-1)
         current = np.asarray(current, dtype=float).reshape(len(active), 3)
-        src = None if source is None else np.asarray(source, dtype=float).reshape(len(active), 3)[:, :2]
-        keep = set(active.tolist())
-        for i in [i for i in self.anchors if i not in keep]:
-            del self.anchors[i]
-            self.sources.pop(i, None)
-        out = np.empty((len(active), 3))
-        for k, i in enumerate(active.tolist()):
-            renew = (src is not None and i in self.sources
-                     and float(np.linalg.norm(src[k] - self.sources[i])) > self.drift)
-            if i not in self.anchors or renew:
-                a = current[k].copy()
-                a[2] = self.z_floor if heights is None else float(heights[k])
-                self.anchors[i] = a
-                if src is not None:
-                    self.sources[i] = src[k].copy()
-            out[k] = self.anchors[i]
-        return out
+        src = (np.full((len(active), 2), np.nan) if source is None
+               else np.asarray(source, dtype=float).reshape(len(active), 3)[:, :2])
+        anchor, src_set = current.copy(), src.copy()
+        anchor[:, 2] = self.z_floor if heights is None else np.asarray(heights, dtype=float).reshape(-1)
+        if len(self._index):  # points anchored before keep their anchor unless renewed
+            at = np.minimum(np.searchsorted(self._index, active), len(self._index) - 1)
+            old = np.flatnonzero(self._index[at] == active)
+            prev = at[old]
+            # a NaN distance (no source now or when set) never renews
+            kept = ~(np.linalg.norm(src[old] - self._source[prev], axis=1) > self.drift)
+            anchor[old[kept]] = self._anchor[prev[kept]]
+            src_set[old[kept]] = self._source[prev[kept]]
+        order = np.argsort(active, kind="stable")
+        self._index, self._anchor, self._source = active[order], anchor[order], src_set[order]
+        return anchor
 
     def reset(self) -> None:
         """Forget every anchor (start of a pass)."""
-        self.anchors.clear()
-        self.sources.clear()
+        self._index = np.zeros(0, dtype=np.int64)
+        self._anchor = np.zeros((0, 3))
+        self._source = np.zeros((0, 2))
