@@ -26,6 +26,10 @@ def test_per_joint_sums_equal_the_dense_rows(g1, rng):
     q = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
     kin = points.evaluate(g1, data, q)
     q_prev = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
+    jid = points.joint_ids
+    same = [(i, j) for i in range(70) for j in range(i + 1, 70) if jid[i] == jid[j]][:3]
+    pairs = np.vstack([rng.integers(0, 70, size=(40, 2)), np.tile([[4, 11]], (3, 1)), same])
+    assert len(same) == 3
     blocks = [PointTracking(points, np.arange(0, 40), kin.positions[:40] + rng.normal(size=(40, 3)) * 0.05,
                             rng.uniform(0.5, 2.0, 40), cost=10.0),
               NormalTracking(points, np.arange(20, 60), rng.normal(size=(40, 3)), cost=2.0),
@@ -34,6 +38,9 @@ def test_per_joint_sums_equal_the_dense_rows(g1, rng):
               # a block on another point set (its own kinematics) and two dense blocks
               PointTracking(other, np.arange(len(other)), rng.normal(size=(len(other), 3)), cost=3.0),
               SelfContactPairs(points, np.array([[0, 69], [5, 30]]), np.array([0.0, 0.02]), 1.0, cost=50.0),
+              # many pairs: joint pairs that repeat, both points on one joint, inactive ones
+              SelfContactPairs(points, pairs, rng.uniform(0.0, 0.3, len(pairs)), rng.uniform(0.1, 1.0, len(pairs)),
+                               cost=20.0),
               VelocitySmoothness(q_prev, cost=1.0)]
     r, J = stack_residuals(blocks, g1, data, q, kin)
     JtJ, Jtr, ss, rows = normal_equations(blocks, g1, data, q, kin)

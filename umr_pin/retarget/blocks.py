@@ -13,7 +13,7 @@ Blocks that read bound points accept an optional :class:`~umr_pin.retarget.point
 one Jacobian pass); when ``kin`` is absent or belongs to another point set they evaluate only the
 points they use.  Point blocks also offer
 
-    link_rows(model, data, q, kin=None) -> LinkRows
+    link_rows(model, data, q, kin=None) -> LinkRows (LinkPairRows for rows between two points)
 
 the same rows with each Jacobian row factored through its joint's Jacobian, which
 :class:`NormalEquations` (what the solver reads) sums per joint; their ``residual`` is built from
@@ -122,6 +122,41 @@ class LinkRows:
         return np.einsum("mi,min->mn", self.A, self.G[self.slot])
 
 
+@dataclass(frozen=True)
+class LinkPairRows:
+    """Residual rows between two bound points: row k has Jacobian ``A_k G_{slot_k} + B_k G_{slot2_k}``.
+
+    A distance row ``u^T (p_a - p_b)`` of points a, b on joints with Jacobians ``G_a``, ``G_b``
+    (:class:`LinkRows`) has ``A = [u^T, (d_a x u)^T]`` and ``B = -[u^T, (d_b x u)^T]``
+    (``d = p - o_j``, world axes).  :class:`NormalEquations` forms these rows densely, from ``G``
+    (no per-point Jacobians): summing them per joint pair instead (``G_a^T (sum A^T B) G_b`` over
+    the ~100-300 distinct joint pairs of a frame's self-contact rows) took 0.8 ms against 0.12 ms.
+
+    Attributes:
+        r: (m,) residual values.
+        slot, slot2: (m,) int, rows of ``G`` of the two joints of each row.
+        G: (U, 6, nv) joint Jacobians (as :class:`LinkRows`).
+        coefficients: a function returning ``(A, B)``, each (m, 6), called on the first read.
+    """
+
+    r: np.ndarray
+    slot: np.ndarray
+    slot2: np.ndarray
+    G: np.ndarray = field(repr=False)
+    coefficients: Callable[[], tuple[np.ndarray, np.ndarray]] = field(repr=False, compare=False)
+
+    @cached_property
+    def AB(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A (m, 6), B (m, 6)) coefficients."""
+        return self.coefficients()
+
+    def jacobian(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The dense (m, nv) Jacobian (of the rows ``rows`` only, when given)."""
+        A, B = self.AB
+        k = slice(None) if rows is None else rows
+        return (A[k, None, :] @ self.G[self.slot[k]])[:, 0] + (B[k, None, :] @ self.G[self.slot2[k]])[:, 0]
+
+
 def point_link_rows(kin: PointKinematics, residual: np.ndarray, sqrt_w: np.ndarray, kind: str,
                     axes: Sequence[int] = (0, 1, 2)) -> LinkRows:
     """:class:`LinkRows` of points ``kin`` (K of them): rows ``axes`` of each point's position
@@ -162,15 +197,16 @@ class NormalEquations:
 
     Blocks with a ``link_rows(model, data, q, kin)`` method (the point blocks) are summed per joint:
     for joint u with rows k, ``M_u = sum A_k^T A_k`` (6, 6) and ``b_u = sum A_k^T r_k``, then
-    ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u`` (:class:`LinkRows`); the other
-    blocks add ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
+    ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u`` (:class:`LinkRows`); rows between
+    two points (:class:`LinkPairRows`) are formed densely from the same joint Jacobians, and they
+    and the other blocks add ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
     :func:`stack_residuals` up to rounding.
     """
 
     def __init__(self, blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,
                  kin: PointKinematics | None = None) -> None:
         self.nv = model.nv
-        self._factored: dict[int, list[LinkRows]] = {}
+        self._factored: dict[int, list[LinkRows | LinkPairRows]] = {}
         self._dense: list[tuple[np.ndarray, np.ndarray]] = []
         ss, rows = 0.0, 0
         for b in blocks:
@@ -208,6 +244,16 @@ class NormalEquations:
             Jtr += J.T @ r
         for group in self._factored.values():
             G = group[0].G
+            for g in group:
+                if isinstance(g, LinkPairRows) and len(g.r):  # dense, over the rows that are not zero
+                    A, B = g.AB
+                    act = np.flatnonzero(A.any(axis=1) | B.any(axis=1))
+                    J = g.jacobian(act)
+                    JtJ += J.T @ J
+                    Jtr += J.T @ g.r[act]
+            group = [g for g in group if isinstance(g, LinkRows)]
+            if not group:
+                continue
             r = np.concatenate([g.r for g in group])
             slot = np.concatenate([g.slot for g in group])
             A = np.concatenate([g.A for g in group])

@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.blocks import check_array, check_index, check_weights, point_rows
+from umr_pin.retarget.blocks import LinkPairRows, check_array, check_index, check_weights, point_rows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 #: Reference cost of a self-contact pair row.
@@ -79,12 +79,15 @@ class SelfContactPairs:
         touching = self.source_distances < self.touch_eps
         return touching | (distances < self.source_distances)
 
-    def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
-                 kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(r (P,), J (P, nv)); inactive pairs give zero rows."""
-        P = len(self.pairs)
-        if P == 0:
-            return np.zeros(0), np.zeros((0, model.nv))
+    def link_rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                  kin: PointKinematics | None = None) -> LinkPairRows:
+        """The rows of :meth:`residual` with their Jacobian factored per joint pair: pair (a, b)
+        has ``A = s [u^T, (d_a x u)^T]``, ``B = -s [u^T, (d_b x u)^T]`` with ``d = p - o_j``
+        (:class:`~umr_pin.retarget.blocks.LinkPairRows`)."""
+        if len(self.pairs) == 0:
+            empty = np.zeros(0, dtype=np.int64)
+            return LinkPairRows(np.zeros(0), empty, empty, np.zeros((0, 6, model.nv)),
+                                lambda: (np.zeros((0, 6)), np.zeros((0, 6))))
         k = point_rows(self.points, self._uniq, model, data, q, kin)
         pos, ia, ib = k.positions, self._ia, self._ib
         diff = pos[ia] - pos[ib]
@@ -95,11 +98,17 @@ class SelfContactPairs:
             fallback = self.source_directions[coincident] if self.source_directions is not None else 0.0
             u[coincident] = fallback
         s = np.sqrt(self._w) * self.active(d)
-        r = s * (d - self.source_distances)
         su = s[:, None] * u
-        J = np.zeros((P, model.nv))
-        act = np.flatnonzero(s)  # Jacobians of the contributing pairs' points only
-        if len(act):
-            J[act] = np.einsum("pi,pin->pn", su[act], k.take(ia[act]).Jp)
-            J[act] -= np.einsum("pi,pin->pn", su[act], k.take(ib[act]).Jp)
-        return r, J
+
+        def coefficients() -> tuple[np.ndarray, np.ndarray]:
+            off = k.offsets
+            return (np.concatenate([su, np.cross(off[ia], su)], axis=1),
+                    -np.concatenate([su, np.cross(off[ib], su)], axis=1))
+
+        return LinkPairRows(s * (d - self.source_distances), k.slot[ia], k.slot[ib], k.link_jacobians, coefficients)
+
+    def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
+                 kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(r (P,), J (P, nv)); inactive pairs give zero rows."""
+        lr = self.link_rows(model, data, q, kin)
+        return lr.r, lr.jacobian()
