@@ -171,3 +171,30 @@ def test_anchor_tracker_matches_the_per_point_rule_on_random_sets(rng):
         np.testing.assert_array_equal(tr.update(active[::-1], cur[::-1], src[::-1],
                                                 None if heights is None else heights[::-1]), want[::-1])
         assert set(tr.anchors) == set(anchors)
+
+
+def test_solver_does_not_stop_early_while_a_long_step_drags_a_held_foot(g1, rng):
+    """The no-slip rows hold the LINEARISED motion: after one long step (a 14 cm pull and a turn)
+    the held points are out of their band, which the cost test alone would accept (cost_tol 10:
+    every step is a "small gain").  hold_tol keeps iterating until they are back."""
+    from umr_pin.retarget.qp import QPSettings
+    from umr_pin.retarget.step import FrameSolver, SolverSettings
+    from umr_pin.retarget.tracking import PointTracking
+
+    data = g1.createData()
+    foot = g1.getJointId("left_ankle_roll_joint")
+    jid = np.concatenate([np.full(6, foot), rng.integers(1, g1.njoints, 40)])
+    points = BoundPoints(jid, rng.normal(size=(46, 3)) * 0.05, rng.normal(size=(46, 3)))
+    q0 = pin.neutral(g1)
+    p0 = points.evaluate(g1, data, q0).positions
+    turn = pin.utils.rotate("z", 0.2)
+    pull = PointTracking(points, np.arange(6, 46), p0[6:] @ turn.T + np.array([0.1, 0.1, 0.0]), cost=10.0)
+    held = NoSlipRows(points, np.arange(6), p0[:6], tol=0.001, per_link=6)
+    out = {}
+    for tol in (np.inf, 1e-4):
+        settings = SolverSettings(iters=6, cost_tol=10.0, hold_tol=tol, qp=QPSettings())
+        res = FrameSolver(g1, settings=settings).solve(q0, [pull], [held], points=points)
+        pin.forwardKinematics(g1, data, res.q)
+        out[tol] = (res.iterations, held.violation(data))
+    assert out[np.inf][0] == 1 and out[np.inf][1] > 1e-3  # one step, the foot dragged out of its band
+    assert out[1e-4][0] > 1 and out[1e-4][1] <= 1e-4, out

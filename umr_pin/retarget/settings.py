@@ -264,7 +264,10 @@ def _default_solver() -> SolverSettings:
     # 1-3 steps per later frame with early stop (the reference takes exactly one).  cost_tol 1e-2
     # (stop when a step changes the frame cost by < 1 %): on the G1 demo 1.8 iterations per frame
     # instead of 2.3 with cost_tol 1e-3, mean frame cost 0.06789 vs 0.06783, 28 % faster.
-    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-2, qp=QPSettings())
+    # hold_tol 1 mm: no early stop while a held point is dragged more than 1 mm out of its no-slip
+    # band by the (nonlinear) step; GR2T2 demo planted sliding 2.35 -> 0.86 cm/s, G1 demo 1.78
+    # iterations per frame as before (0.1 mm: 1.94 iterations, no better on the CMU clips).
+    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-2, hold_tol=1e-3, qp=QPSettings())
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,8 @@ Iteration k at q_k:
   3. dq = StepQP.solve_normal(J^T J, J^T r, lb, ub, rows)     (see :mod:`umr_pin.retarget.qp`);
   4. q_{k+1} = clamp(pin.integrate(q_k, dq)).
 :class:`FrameSolver` runs ``iters`` iterations (``first_iters`` on the first frame of a pass), stops
-early when ||dq|| or the relative cost change falls below a tolerance, and reports the frame cost
+early when ||dq|| or the relative cost change falls below a tolerance and the constraint blocks that
+can check themselves exactly (the no-slip rows' ``violation``) hold within ``hold_tol``, and reports the frame cost
 AFTER the last step (mean squared residual row at the returned q; the reference reports it before
 the final step).
 """
@@ -32,10 +33,20 @@ log = logging.getLogger(__name__)
 
 
 class ConstraintBlock(Protocol):
-    """Anything with ``rows(model, data, q, kin=None) -> ConstraintRows``."""
+    """Anything with ``rows(model, data, q, kin=None) -> ConstraintRows``.
+
+    A block may also offer ``violation(data) -> float``: how far (m) the configuration whose
+    placements ``data`` holds is outside its rows, exactly (not linearised), <= 0 inside; the
+    solver does not stop early while it exceeds ``SolverSettings.hold_tol``.
+    """
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
              kin: PointKinematics | None = None) -> ConstraintRows: ...
+
+
+def _held(constraints: Sequence[ConstraintBlock], data: pin.Data, tol: float) -> bool:
+    """Whether every block with a ``violation`` is within ``tol`` at the placements in ``data``."""
+    return all(c.violation(data) <= tol for c in constraints if hasattr(c, "violation"))
 
 
 @dataclass(frozen=True)
@@ -47,6 +58,10 @@ class SolverSettings:
         first_iters: iterations at the first frame of a pass (reference 15).
         step_tol: stop when ||dq||_2 is below it.
         cost_tol: stop when the cost changed by less than this fraction.
+        hold_tol: but not while a constraint block that can tell (``violation``, the no-slip rows)
+            is violated by more than this at the new iterate (m): the rows hold the LINEARISED
+            motion, and a long step can still drag a held foot (GR2T2 demo frame 163: |dq| 0.29,
+            rows met, held points 5 mm out of their 0.33 mm band after the step).
         qp: settings of the step QP.
     """
 
@@ -54,9 +69,12 @@ class SolverSettings:
     first_iters: int = 15
     step_tol: float = 1e-6
     cost_tol: float = 1e-6
+    hold_tol: float = float("inf")
     qp: QPSettings = field(default_factory=QPSettings)
 
     def __post_init__(self) -> None:
+        if not self.hold_tol > 0:
+            raise ConfigError(f"SolverSettings: hold_tol must be > 0 (m; inf: off), got {self.hold_tol}")
         if self.iters < 1 or self.first_iters < 1:
             raise ConfigError(f"SolverSettings: iters and first_iters must be >= 1, got {self.iters}, "
                               f"{self.first_iters}")
@@ -175,6 +193,6 @@ class FrameSolver:
             # |change| and not decrease: a step that restores feasibility may raise the cost
             small_gain = abs(cost - new_cost) < self.settings.cost_tol * max(cost, 1e-300)
             q, cost = q_next, new_cost
-            if small_step or small_gain:
+            if (small_step or small_gain) and _held(constraints, self.data, self.settings.hold_tol):
                 break
         return FrameResult(q, cost, flags, done, solves)
