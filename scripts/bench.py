@@ -197,6 +197,7 @@ def _clip_row(metrics: dict) -> dict:
             "sliding_cm_s": scaled(("foot_sliding", "mean"), 1e2),
             "source_sliding_cm_s": scaled(("source_foot_sliding", "mean"), 1e2),
             "planted_cm_s": scaled(("planted_sliding", "mean"), 1e2),
+            "planted_source_cm_s": scaled(("planted_sliding", "source_mean"), 1e2),
             "contacts_pct": scaled(("contacts", "recall"), 1e2),
             "jerk_p95": mv(metrics, ("smoothness", "jerk", "p95")),
             "fidelity_mean_H": mv(metrics, ("fidelity", "position_error_mean")),
@@ -350,7 +351,7 @@ def markdown(res: dict) -> str:
         q["rows"] = q["rows"] + res.get("reference", {}).get("rows", [])
         lines += ["", "## Quality (evaluator metrics per robot and clip)", "",
                   "Targets: " + ", ".join(f"{lab} {op} {t:g} {u}".strip() for _, lab, u, op, t in QUALITY_TARGETS) + ".", "",
-                  ("| robot | clip | frames | floor mm | self mm | limit viol. | sliding cm/s (source) | planted cm/s | contacts % "
+                  ("| robot | clip | frames | floor mm | self mm | limit viol. | sliding cm/s (source) | planted cm/s (source) | contacts % "
                    "| jerk p95 rad/s3 | fidelity (H) | targets met |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in q["rows"]:
             if "error" in r:
@@ -362,7 +363,7 @@ def markdown(res: dict) -> str:
                 "NOT: " + ", ".join(failed) if failed else "n/a: " + ", ".join(k for k, v in met.items() if v is None))
             lines.append(f"| {r['robot']} | {r['clip']} | {r['frames']} | {_fmt(r['floor_mm'])} | {_fmt(r['self_mm'])} | "
                          f"{_fmt(r['limit_violations'])} | {_fmt(r['sliding_cm_s'])} ({_fmt(r.get('source_sliding_cm_s'))}) | "
-                         f"{_fmt(r.get('planted_cm_s'))} | "
+                         f"{_fmt(r.get('planted_cm_s'))} ({_fmt(r.get('planted_source_cm_s'))}) | "
                          f"{_fmt(r['contacts_pct'], 1)} | "
                          f"{_fmt(r['jerk_p95'], 0)} | {_fmt(r['fidelity_mean_H'], 4)} | {verdict} |")
         ok = [r for r in q["rows"] if "error" not in r and not r["clip"].startswith("GMR")]

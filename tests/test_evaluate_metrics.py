@@ -260,6 +260,12 @@ def test_planted_sliding_counts_only_frames_where_the_source_foot_is_planted(g1,
     ps = rep.metrics["planted_sliding"]
     assert ps["mean"] == pytest.approx(0.05, abs=1e-9) and ps["max"] == pytest.approx(0.05, abs=1e-9)
     assert ps["feet"]["right"]["frames"] == T and ps["feet"]["left"]["frames"] < 16
+    assert ps["source_mean"] == pytest.approx(0.0, abs=1e-12)  # the source's feet stand still
+    # a source creeping at 2 cm/s (1.6 cm/s at G1's size) is still planted: that is its own speed
+    creep = evaluator.evaluate(_traj(g1, qs, frame_ids=np.arange(T)), source=_box_source(foot_z, speed=0.02))
+    cp = creep.metrics["planted_sliding"]
+    assert cp["feet"]["right"]["frames"] == T
+    assert cp["feet"]["right"]["source_mean"] == pytest.approx(0.02 * g1.height / 1.7, rel=1e-9)
     # a source that itself walks at 10 cm/s (7.8 cm/s at G1's size) plants nothing
     moving = evaluator.evaluate(_traj(g1, qs, frame_ids=np.arange(T)), source=_box_source(foot_z, speed=0.1))
     assert moving.metrics["planted_sliding"]["frames"] == 0

@@ -17,7 +17,8 @@ contacts          source ground-contact recall / precision (with a source)      
 source_foot_      the source's own foot sliding by the same definition, speeds scaled :func:`scaled_sliding`
 sliding           to the robot (with a segmented source): the baseline of foot_sliding
 planted_sliding   robot foot sliding over the frames where the source foot is planted :mod:`.source_contacts`
-                  (in contact, < 5 cm/s scaled): the sliding the retargeting adds
+                  (in contact, < 5 cm/s scaled): the sliding the retargeting adds;
+                  ``source_mean``: the source foot's own speed on those frames
 root_path         root path deviation from the scaled source pelvis (with a source)   :mod:`.source_contacts`
 fidelity          bound-point position / normal errors and source self-contacts kept    :mod:`.fidelity`
                   (with a correspondence)
@@ -294,6 +295,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("jerk_p95", ("smoothness", "jerk", "p95"), "rad/s3"),
     ("slide_mean", ("foot_sliding", "mean"), "m/s"),
     ("planted_slide_mean", ("planted_sliding", "mean"), "m/s"),
+    ("planted_source_mean", ("planted_sliding", "source_mean"), "m/s"),
     ("contact_recall", ("contacts", "recall"), ""),
     ("self_contact_recall", ("fidelity", "self_contacts", "recall"), ""),
     ("root_dev_max", ("root_path", "max"), "m"),

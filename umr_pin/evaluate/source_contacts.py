@@ -94,16 +94,24 @@ PLANTED_SPEED = 0.05
 
 def planted_sliding(source_tracks: dict[str, FootTrack], robot_tracks: dict[str, FootTrack], scale: float,
                     planted_speed: float = PLANTED_SPEED) -> dict:
-    """Robot foot slide speed (m/s) over the frames where the source foot is planted (module docstring)."""
-    speeds, out = [], {"planted_speed": float(planted_speed), "feet": {}}
+    """Robot foot slide speed (m/s) over the frames where the source foot is planted (module docstring).
+
+    ``source_mean``: the scaled source foot's own mean speed over the same frames (below
+    ``planted_speed`` by definition, but not 0: mocap feet creep and roll), what a robot foot that
+    followed the source exactly would score.
+    """
+    speeds, own, out = [], [], {"planted_speed": float(planted_speed), "feet": {}}
     for side in ("left", "right"):
         src = source_tracks[side]
         planted = src.contact & (scale * src.slide_speed <= planted_speed)
         v = robot_tracks[side].slide_speed[planted]
         speeds.append(v)
-        out["feet"][side] = {"frames": int(planted.sum()), "mean": float(v.mean()) if v.size else float("nan")}
-    v = np.concatenate(speeds)
-    out.update(frames=int(v.size), **speed_stats(v, empty=float("nan")))
+        own.append(scale * src.slide_speed[planted])
+        out["feet"][side] = {"frames": int(planted.sum()), "mean": float(v.mean()) if v.size else float("nan"),
+                             "source_mean": float(own[-1].mean()) if v.size else float("nan")}
+    v, s = np.concatenate(speeds), np.concatenate(own)
+    out.update(frames=int(v.size), **speed_stats(v, empty=float("nan")),
+               source_mean=float(s.mean()) if s.size else float("nan"))
     return out
 
 
