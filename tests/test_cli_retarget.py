@@ -44,7 +44,8 @@ def test_stride_and_fps_resample(small_g1_correspondence, tmp_path):
     res2 = RetargetResult.load(out2)
     assert res2.fps == pytest.approx(20.0) and len(res2.qpos) == 15
     # resampled frames at the original sample times are the solved ones.  Two solves of the same frames
-    # agree to ~1e-4 rad, not bit for bit (docs/architecture.md, "Non-determinism"), so the exact
+    # agree to ~1e-4 rad on these few frames (~1e-3 over a long clip), not bit for bit
+    # (docs/architecture.md, "Non-determinism"), so the exact
     # identity is checked on the resampling itself and the CLI result against the plain one
     from umr_pin.pipeline import resample_result
 
