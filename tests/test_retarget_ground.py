@@ -177,6 +177,7 @@ def test_solver_does_not_stop_early_while_a_long_step_drags_a_held_foot(g1, rng)
     """The no-slip rows hold the LINEARISED motion: after one long step (a 14 cm pull and a turn)
     the held points are out of their band, which the cost test alone would accept (cost_tol 10:
     every step is a "small gain").  hold_tol keeps iterating until they are back."""
+    from umr_pin.retarget.constraints import ConstraintRows
     from umr_pin.retarget.qp import QPSettings
     from umr_pin.retarget.step import FrameSolver, SolverSettings
     from umr_pin.retarget.tracking import PointTracking
@@ -190,11 +191,23 @@ def test_solver_does_not_stop_early_while_a_long_step_drags_a_held_foot(g1, rng)
     turn = pin.utils.rotate("z", 0.2)
     pull = PointTracking(points, np.arange(6, 46), p0[6:] @ turn.T + np.array([0.1, 0.1, 0.0]), cost=10.0)
     held = NoSlipRows(points, np.arange(6), p0[:6], tol=0.001, per_link=6)
+
+    class Cached:  # a block that keeps its rows over a frame's iterations (as the retargeter's)
+        resets = 0
+
+        def rows(self, model, data, q, kin=None):
+            return ConstraintRows.empty(model.nv, "cached")
+
+        def reset(self):
+            self.resets += 1
+
     out = {}
     for tol in (np.inf, 1e-4):
         settings = SolverSettings(iters=6, cost_tol=10.0, hold_tol=tol, qp=QPSettings())
-        res = FrameSolver(g1, settings=settings).solve(q0, [pull], [held], points=points)
+        cached = Cached()
+        res = FrameSolver(g1, settings=settings).solve(q0, [pull], [held, cached], points=points)
         pin.forwardKinematics(g1, data, res.q)
-        out[tol] = (res.iterations, held.violation(data))
-    assert out[np.inf][0] == 1 and out[np.inf][1] > 1e-3  # one step, the foot dragged out of its band
+        out[tol] = (res.iterations, held.violation(data), cached.resets)
+    assert out[np.inf][:3:2] == (1, 0) and out[np.inf][1] > 1e-3  # one step, the foot dragged out of its band
     assert out[1e-4][0] > 1 and out[1e-4][1] <= 1e-4, out
+    assert out[1e-4][2] == out[1e-4][0] - 1  # the cached rows re-read before every extra iteration

@@ -37,7 +37,10 @@ class ConstraintBlock(Protocol):
 
     A block may also offer ``violation(data) -> float``: how far (m) the configuration whose
     placements ``data`` holds is outside its rows, exactly (not linearised), <= 0 inside; the
-    solver does not stop early while it exceeds ``SolverSettings.hold_tol``.
+    solver does not stop early while it exceeds ``SolverSettings.hold_tol``.  A block that keeps
+    its rows over a frame's iterations offers ``reset()`` (forget them): the solver calls it before
+    such an extra iteration (rows shifted from a distant iterate made those QPs infeasible, iCub
+    CMU 131_03: 28 frames in slack fallbacks, 6 instead of 70 frames/s).
     """
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
@@ -193,6 +196,12 @@ class FrameSolver:
             # |change| and not decrease: a step that restores feasibility may raise the cost
             small_gain = abs(cost - new_cost) < self.settings.cost_tol * max(cost, 1e-300)
             q, cost = q_next, new_cost
-            if (small_step or small_gain) and _held(constraints, self.data, self.settings.hold_tol):
-                break
+            if small_step or small_gain:
+                if _held(constraints, self.data, self.settings.hold_tol):
+                    break
+                # going on for the held feet: rows cached at the frame's first iterate (shifted
+                # linearly since) are re-read here, after a step long enough to drag a foot
+                for c in constraints:
+                    if hasattr(c, "reset"):
+                        c.reset()
         return FrameResult(q, cost, flags, done, solves)
