@@ -199,8 +199,8 @@ class NormalEquations:
     for joint u with rows k, ``M_u = sum A_k^T A_k`` (6, 6) and ``b_u = sum A_k^T r_k``, then
     ``J^T J = sum_u G_u^T M_u G_u`` and ``J^T r = sum_u G_u^T b_u`` (:class:`LinkRows`); rows between
     two points (:class:`LinkPairRows`) are formed densely from the same joint Jacobians, and they
-    and the other blocks add ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J`` and ``J.T @ r`` of
-    :func:`stack_residuals` up to rounding.
+    and the other blocks add ``J^T J`` and ``J^T r`` of their dense rows.  Equal to ``J.T @ J``
+    and ``J.T @ r`` of :func:`stack_residuals` up to rounding.
     """
 
     def __init__(self, blocks: Sequence[ResidualBlock], model: pin.Model, data: pin.Data, q: np.ndarray,

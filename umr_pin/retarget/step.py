@@ -7,10 +7,10 @@ Iteration k at q_k:
   3. dq = StepQP.solve_normal(J^T J, J^T r, lb, ub, rows)     (see :mod:`umr_pin.retarget.qp`);
   4. q_{k+1} = clamp(pin.integrate(q_k, dq)).
 :class:`FrameSolver` runs ``iters`` iterations (``first_iters`` on the first frame of a pass), stops
-early when ||dq|| or the relative cost change falls below a tolerance and the constraint blocks that
-can check themselves exactly (the no-slip rows' ``violation``) hold within ``hold_tol``, and reports the frame cost
-AFTER the last step (mean squared residual row at the returned q; the reference reports it before
-the final step).
+early when ||dq|| or the relative cost change falls below a tolerance and the blocks that can check
+themselves exactly (the no-slip rows' ``violation``) hold within ``hold_tol``, and reports the frame
+cost AFTER the last step (mean squared residual row at the returned q; the reference reports it
+before the final step).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class ConstraintBlock(Protocol):
 
 def _held(constraints: Sequence[ConstraintBlock], data: pin.Data, tol: float) -> bool:
     """Whether every block with a ``violation`` is within ``tol`` at the placements in ``data``."""
-    return all(c.violation(data) <= tol for c in constraints if hasattr(c, "violation"))
+    return tol == float("inf") or all(c.violation(data) <= tol for c in constraints if hasattr(c, "violation"))
 
 
 @dataclass(frozen=True)
