@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -81,6 +83,42 @@ def test_floor_points_rows(g1, rng):
     pin.forwardKinematics(model, data, pin.integrate(model, q, dq))
     z_new = points.positions(data)[idx, 2]
     np.testing.assert_allclose(z[idx] + rows.A @ dq, z_new, atol=1e-8)
+
+
+def test_floor_rows_add_the_exact_lowest_vertex_the_subsample_misses(g1, rng):
+    """A link whose subsample (4 sole corners) misses its lowest vertex (3 mm lower, mid-sole)
+    gets a row for that vertex, with its own id; a vertex within REFINE_TOL of the subsample does
+    not; lowest() is exact."""
+    from umr_pin.retarget.constraints import REFINE_TOL
+
+    model, _ = g1
+    data = model.createData()
+    foot = model.getJointId("left_ankle_roll_joint")
+    q = pin.neutral(model)
+    pin.forwardKinematics(model, data, q)
+    R, o = data.oMi[foot].rotation, data.oMi[foot].translation
+    sole = np.array([[0.1, 0.05, 0], [0.1, -0.05, 0], [-0.05, 0.05, 0], [-0.05, -0.05, 0.0]])
+    to_local = lambda w: (w - o) @ R  # world -> joint frame
+    corners = to_local(sole + [0, 0, 0.01])  # 1 cm above the floor
+    for dip, expect in ((0.003, True), (0.5 * REFINE_TOL, False)):
+        extra = to_local(np.array([[0.02, 0.0, 0.01 - dip]]))
+        vertices = np.vstack([corners, extra])
+        pts = BoundPoints(np.full(4, foot), corners, np.tile([0, 0, 1.0], (4, 1)))
+        ver = BoundPoints(np.full(5, foot), vertices, np.tile([0, 0, 1.0], (5, 1)))
+        cover = np.zeros(model.njoints)
+        cover[foot] = np.linalg.norm(corners - extra, axis=1).min()
+        block = FloorPoints(pts, z_floor=0.0, refine=ver, coverage=cover)
+        rows = block.rows(model, data, q)
+        assert (4 + 4 in rows.ids.tolist()) == expect  # refine index 4, offset by len(points)
+        # lowest(): exact below the floor (here raised to 9.5 mm), at least the floor otherwise
+        low = dataclasses.replace(block, z_floor=0.0095).lowest(data)
+        assert low == pytest.approx(0.007, abs=1e-9) if expect else low >= 0.0095
+        if expect:
+            k = rows.ids.tolist().index(8)
+            assert -rows.lower[k] == pytest.approx(0.01 - dip, abs=1e-9)
+            np.testing.assert_allclose(rows.A[k], ver.evaluate(model, data, q, idx=np.array([4])).Jp[0, 2], atol=1e-12)
+    # without refine: the subsample's 4 rows only
+    assert len(FloorPoints(pts, z_floor=0.0).rows(model, data, q)) == 4
 
 
 def test_rows_violation():

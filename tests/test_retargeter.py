@@ -224,13 +224,23 @@ def test_hull_corners_find_the_lowest_point_of_the_geometry(scene, rng):
     robot = scene.robot
     hp = hull_points(robot)
     data = robot.model.createData()
-    assert len(scene.hull) < len(hp.local) / 4  # a subsample
+    corners, vertices = scene.hull.corners, scene.hull.vertices
+    assert len(corners) < len(hp.local) / 4  # a subsample
+    for j, r in scene.hull.coverage.items():  # every vertex within its link's coverage of a corner
+        v, c = vertices.local_positions[vertices.joint_ids == j], corners.local_positions[corners.joint_ids == j]
+        assert np.linalg.norm(v[:, None] - c[None], axis=2).min(axis=1).max() == pytest.approx(r, abs=1e-12)
+    rt = Retargeter(robot, scene.corr, RetargetSettings(), collision_set=scene.cs, floor_hull=scene.hull)
     for k in range(5):
         q = scene.Q[4 * k].copy()
         q[7:] = np.clip(q[7:] + rng.normal(scale=0.5, size=robot.nq - 7), robot.lower, robot.upper)
         exact = hp.world(robot.model, data, q)[:, 2].min()
         pin.forwardKinematics(robot.model, data, q)
-        assert 0.0 <= scene.hull.positions(data)[:, 2].min() - exact < 2e-3
+        assert 0.0 <= corners.positions(data)[:, 2].min() - exact < 2e-3
+        assert vertices.positions(data)[:, 2].min() == pytest.approx(exact, abs=1e-12)  # the hull's own
+        # the floor block's exact lowest height, with the floor a little above the robot (links
+        # farther above it are not read): the vertices' minimum, not the corners'
+        floor = dataclasses.replace(rt.constraints[0], z_floor=exact + 0.01)
+        assert floor.lowest(data) == pytest.approx(min(exact, rt.all_points.positions(data)[:, 2].min()), abs=1e-12)
 
 
 def test_held_sets_in_time_order_take_the_backward_set_of_the_frame_before():

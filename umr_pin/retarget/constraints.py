@@ -27,6 +27,7 @@ import pinocchio as pin
 from umr_pin.errors import ConfigError, InputError
 from umr_pin.retarget.collision import Distances, floor_distances, self_distances
 from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.robot.kinematics import joint_placements
 
 log = logging.getLogger(__name__)
 
@@ -153,21 +154,45 @@ class JointLimits:
         return out
 
 
+#: FloorPoints adds a link's exact lowest vertex as a row when it is this much (m) below the
+#: link's lowest subsample point (below it the subsample's rows hold the vertex to within it).
+REFINE_TOL = 2e-4
+
+
 @dataclass(frozen=True)
 class FloorPoints:
     """Hard floor clearance of bound points (reference mode ``surface_slots_all``).
+
+    With ``refine`` (every hull vertex of the links, of which ``points`` holds a subsample) and
+    ``coverage`` (per joint id, the largest distance, metres, from one of that link's vertices to
+    the nearest point of ``points``), a link whose lowest point of ``points`` is less than its
+    coverage above ``z_floor + band`` also gets a row for its exact lowest vertex: a vertex lies at
+    most its coverage below the subsample (a rounded sole's lowest vertex falls between samples).
 
     Attributes:
         points: the bound-point set checked (typically every robot surface point).
         z_floor: floor height, metres.
         band: points lower than ``z_floor + band`` are candidates (metres).
-        max_rows: at most this many (the lowest) rows.
+        max_rows: at most this many (the lowest) rows of ``points``.
+        refine: optional every-vertex set (see above).
+        coverage: (njoints,) metres, with ``refine``.
     """
 
     points: BoundPoints
     z_floor: float = 0.0
     band: float = FLOOR_BAND
     max_rows: int = FLOOR_MAX_ROWS
+    refine: BoundPoints | None = field(default=None, repr=False)
+    coverage: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.refine is not None:
+            jid = self.refine.joint_ids
+            order = np.argsort(jid, kind="stable")
+            uniq, start = np.unique(jid[order], return_index=True)
+            parts = np.split(order, start[1:])
+            local = self.refine.local_positions
+            object.__setattr__(self, "_vertices", {int(j): (p, local[p]) for j, p in zip(uniq, parts)})
 
     def select(self, z: np.ndarray) -> np.ndarray:
         """Indices of the active points for heights ``z`` (N,): lowest first, ties by index."""
@@ -181,15 +206,59 @@ class FloorPoints:
         if kin is not None and kin.points is self.points:
             idx = self.select(kin.positions[:, 2])
             k = kin.take(idx)
-            z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
+            near, z_near = np.arange(len(self.points)), kin.positions[:, 2]
         else:
             pin.computeJointJacobians(model, data, q)
             near = self.points.below(data, self.z_floor + self.band)  # links near the floor only
             z_near = self.points.heights(data, near) if len(near) else np.zeros(0)
             idx = near[self.select(z_near)] if len(near) else near
             k = self.points.evaluate(model, data, idx=idx, update=False)
-            z, Jz = k.positions[:, 2], k.Jp[:, 2, :]
-        return ConstraintRows(Jz, self.z_floor - z, np.full(len(idx), np.inf), "floor_points", ids=idx)
+        A, z, ids = k.Jp[:, 2, :], k.positions[:, 2], idx
+        if self.refine is not None and len(near):
+            # a row only where the subsample is more than REFINE_TOL above the exact lowest vertex
+            low = self._lowest_vertices(data, near, z_near, tol=REFINE_TOL)
+            if len(low):
+                kv = self.refine.evaluate(model, data, idx=low, update=False)
+                A = np.concatenate([A, kv.Jp[:, 2, :]])
+                z = np.concatenate([z, kv.positions[:, 2]])
+                ids = np.concatenate([ids, len(self.points) + low])  # distinct from the subsample's
+        return ConstraintRows(A, self.z_floor - z, np.full(len(z), np.inf), "floor_points", ids=ids)
+
+    def lowest(self, data: pin.Data) -> float:
+        """The lowest height (m) of ``points`` and ``refine`` at the placements in ``data`` (run
+        ``pin.forwardKinematics`` first): exact when it is below ``z_floor``, else some height
+        >= ``z_floor`` (only links that can reach the floor are read)."""
+        near = self.points.below(data, self.z_floor)
+        if not len(near):
+            return np.inf
+        z = self.points.heights(data, near)
+        out = float(z.min())
+        if self.refine is not None:
+            low = self._lowest_vertices(data, near, z, self.z_floor)
+            if len(low):
+                out = min(out, float(self.refine.heights(data, low).min()))
+        return out
+
+    def _lowest_vertices(self, data: pin.Data, near: np.ndarray, z_near: np.ndarray,
+                         below: float | None = None, tol: float = 0.0) -> np.ndarray:
+        """Indices into ``refine`` of the lowest vertex of each link that may reach below ``below``
+        (default the band's top) and does, and lies more than ``tol`` below the link's points."""
+        top = self.z_floor + self.band if below is None else below
+        jid = self.points.joint_ids[near]
+        low = np.full(len(self.coverage), np.inf)
+        np.minimum.at(low, jid, z_near)
+        links = [j for j in np.flatnonzero(low - self.coverage < top).tolist() if j in self._vertices]
+        if not links:
+            return np.zeros(0, dtype=np.int64)
+        R, o = joint_placements(data, links)
+        out = []
+        for j, r, oz in zip(links, R[:, 2, :], o[:, 2]):
+            idx, local = self._vertices[j]
+            h = local @ r + oz
+            i = int(np.argmin(h))
+            if h[i] < top and h[i] < low[j] - tol:
+                out.append(idx[i])
+        return np.asarray(out, dtype=np.int64)
 
 
 def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float, max_rows: int,

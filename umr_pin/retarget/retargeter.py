@@ -139,35 +139,62 @@ def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
 FLOOR_HULL_POINTS_PER_LINK = 256
 
 
-def link_hull_corners(robot, per_link: int = FLOOR_HULL_POINTS_PER_LINK) -> BoundPoints:
-    """Per link, up to ``per_link`` vertices of the convex hull of the link's geometry, as bound
-    points (farthest-point subsample of the hull vertices of
-    :func:`umr_pin.evaluate.geometry.hull_points`, the geometry the floor metric reads; the subsample
-    starts at the lowest T-pose vertex, and FPS keeps the extreme corners first).
+@dataclass(frozen=True)
+class FloorHull:
+    """The links' hull vertices for floor clearance (:func:`link_hull_corners`).
+
+    Attributes:
+        corners: per link, up to ``per_link`` of them (a farthest-point subsample): floor rows for
+            the lowest ones, with the correspondence points.
+        vertices: every hull vertex: an exact row for the lowest of a link that may reach the
+            floor (:class:`~umr_pin.retarget.constraints.FloorPoints` ``refine``), and the
+            projection's check.  A subsample misses a rounded sole's lowest vertex by up to ~s^2/8r
+            (spacing s, radius r): GR3's feet have ~990 hull vertices and sank 1.7 mm on a CMU clip
+            with only the 256 corners as rows; every vertex as a row made the G1 demo 20 % slower
+            (more, nearly parallel active rows in the QP).
+        coverage: joint id -> metres, the largest distance from a vertex to the nearest corner.
+    """
+
+    corners: BoundPoints
+    vertices: BoundPoints
+    coverage: dict[int, float]
+
+
+def link_hull_corners(robot, per_link: int = FLOOR_HULL_POINTS_PER_LINK) -> FloorHull:
+    """Per link, the vertices of the convex hull of the link's geometry
+    (:func:`umr_pin.evaluate.geometry.hull_points`, the geometry the floor metric reads) and up to
+    ``per_link`` of them (farthest-point subsample starting at the lowest T-pose vertex: FPS keeps
+    the extreme corners first), as bound points (:class:`FloorHull`).
 
     Why: the correspondence points alone are too sparse for floor clearance: on a tilted G1 foot the
     visual mesh's corner went 15 mm below the lowest correspondence point (and below the collision
     spheres) on a CMU clip; with these corners the clip stays within 1 mm.
     """
-    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial import ConvexHull, QhullError, cKDTree
 
     from umr_pin.evaluate.geometry import hull_points
     from umr_pin.retarget.selection import farthest_point_sampling_nd
 
     hp = hull_points(robot)
-    jids, locs = [], []
+    sets: dict[str, tuple[list, list]] = {"corners": ([], []), "vertices": ([], [])}
+    coverage: dict[int, float] = {}
     for j in np.unique(hp.joint):
         v = hp.local[hp.joint == j]
         try:
             v = v[ConvexHull(v).vertices] if len(v) > 4 else v
         except QhullError:
             pass
-        if len(v) > per_link:
-            v = v[farthest_point_sampling_nd(v, per_link, start=int(np.argmin(v[:, 2])))]
-        jids.append(np.full(len(v), j, dtype=np.int64))
-        locs.append(v)
-    lp = np.concatenate(locs)
-    return BoundPoints(np.concatenate(jids), lp, np.tile([0.0, 0.0, 1.0], (len(lp), 1)))
+        c = v[farthest_point_sampling_nd(v, per_link, start=int(np.argmin(v[:, 2])))] if len(v) > per_link else v
+        coverage[int(j)] = float(cKDTree(c).query(v)[0].max()) if len(v) > len(c) else 0.0
+        for name, pts in (("corners", c), ("vertices", v)):
+            sets[name][0].append(np.full(len(pts), j, dtype=np.int64))
+            sets[name][1].append(pts)
+
+    def points(name: str) -> BoundPoints:
+        lp = np.concatenate(sets[name][1])
+        return BoundPoints(np.concatenate(sets[name][0]), lp, np.tile([0.0, 0.0, 1.0], (len(lp), 1)))
+
+    return FloorHull(points("corners"), points("vertices"), coverage)
 
 
 class _OncePerFrame:
@@ -240,7 +267,7 @@ class Retargeter:
     """
 
     def __init__(self, robot, correspondence, settings: RetargetSettings | None = None,
-                 collision_set=None, scene=None, environment=None, floor_hull: BoundPoints | None = None) -> None:
+                 collision_set=None, scene=None, environment=None, floor_hull: FloorHull | None = None) -> None:
         corr = correspondence
         settings = settings or RetargetSettings()
         if hasattr(corr, "check_robot"):
@@ -269,11 +296,18 @@ class Retargeter:
         self.all_points = BoundPoints(jid, lp, ln)
         # floor clearance over the correspondence points AND the links' hull corners
         self.floor_points = self.all_points
+        self.floor_vertices: BoundPoints | None = None
         if st.constraints.floor_points:
             hull = link_hull_corners(robot) if floor_hull is None else floor_hull
-            self.floor_points = BoundPoints(np.concatenate([jid, hull.joint_ids]),
-                                            np.concatenate([lp, hull.local_positions]),
-                                            np.concatenate([ln, hull.local_normals]))
+            corners = hull.corners
+            self.floor_points = BoundPoints(np.concatenate([jid, corners.joint_ids]),
+                                            np.concatenate([lp, corners.local_positions]),
+                                            np.concatenate([ln, corners.local_normals]))
+            self.floor_vertices = hull.vertices
+            # per joint, how far below the floor points a hull vertex can be (0: none beyond)
+            self._floor_coverage = np.zeros(model.njoints)
+            for j, r in hull.coverage.items():
+                self._floor_coverage[j] = r
         lo, hi = np.full(model.nq, -np.inf), np.full(model.nq, np.inf)
         lo[ROOT_NQ:], hi[ROOT_NQ:] = robot.lower, robot.upper
         self.limits = JointLimits(lo, hi)
@@ -305,7 +339,9 @@ class Retargeter:
         c = self.settings.constraints
         out: list = []
         if c.floor_points:
-            out.append(FloorPoints(self.floor_points, c.z_floor, c.floor_band, c.floor_max_rows))
+            self._floor = FloorPoints(self.floor_points, c.z_floor, c.floor_band, c.floor_max_rows,
+                                      self.floor_vertices, self._floor_coverage)
+            out.append(self._floor)
         if c.floor_collision or c.self_collision:
             from umr_pin.robot.collision import CollisionSet
 
@@ -485,10 +521,7 @@ class Retargeter:
                 worst = max(worst, blk.margin - float(d.phi.min()))
         if cst.floor_points:
             pin.forwardKinematics(self.model, data, q)
-            near = self.floor_points.below(data, cst.z_floor)  # only links reaching the floor can violate
-            if len(near):
-                z = self.floor_points.heights(data, near)
-                worst = max(worst, cst.z_floor - float(z.min()))
+            worst = max(worst, cst.z_floor - self._floor.lowest(data))  # links reaching the floor only
         cs = self.collision_set
         if cs is not None:
             cs.update(q)
