@@ -94,16 +94,21 @@ def test_no_slip_spread_memo_gives_the_same_points(rng):
     assert len(memo) == 3
 
 
-def test_no_slip_rows_hold_the_points_against_a_pull_in_the_solver(g1, rng):
-    from umr_pin.retarget.step import FrameSolver
-    from umr_pin.retarget.tracking import PointTracking
-
+def _foot_and_body_points(g1, rng):
+    """(data, 46 points: 6 on the left foot then 40 anywhere, neutral q, their positions there)."""
     data = g1.createData()
     foot = g1.getJointId("left_ankle_roll_joint")
     jid = np.concatenate([np.full(6, foot), rng.integers(1, g1.njoints, 40)])
     points = BoundPoints(jid, rng.normal(size=(46, 3)) * 0.05, rng.normal(size=(46, 3)))
     q0 = pin.neutral(g1)
-    p0 = points.evaluate(g1, data, q0).positions
+    return data, points, q0, points.evaluate(g1, data, q0).positions
+
+
+def test_no_slip_rows_hold_the_points_against_a_pull_in_the_solver(g1, rng):
+    from umr_pin.retarget.step import FrameSolver
+    from umr_pin.retarget.tracking import PointTracking
+
+    data, points, q0, p0 = _foot_and_body_points(g1, rng)
     pull = PointTracking(points, np.arange(46), p0 + np.array([0.05, 0.03, 0.0]), cost=10.0)
     held = np.arange(6)
     moved = {}
@@ -182,12 +187,7 @@ def test_solver_does_not_stop_early_while_a_long_step_drags_a_held_foot(g1, rng)
     from umr_pin.retarget.step import FrameSolver, SolverSettings
     from umr_pin.retarget.tracking import PointTracking
 
-    data = g1.createData()
-    foot = g1.getJointId("left_ankle_roll_joint")
-    jid = np.concatenate([np.full(6, foot), rng.integers(1, g1.njoints, 40)])
-    points = BoundPoints(jid, rng.normal(size=(46, 3)) * 0.05, rng.normal(size=(46, 3)))
-    q0 = pin.neutral(g1)
-    p0 = points.evaluate(g1, data, q0).positions
+    data, points, q0, p0 = _foot_and_body_points(g1, rng)
     turn = pin.utils.rotate("z", 0.2)
     pull = PointTracking(points, np.arange(6, 46), p0[6:] @ turn.T + np.array([0.1, 0.1, 0.0]), cost=10.0)
     held = NoSlipRows(points, np.arange(6), p0[:6], tol=0.001, per_link=6)
