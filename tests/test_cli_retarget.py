@@ -64,6 +64,11 @@ def test_demo_command_writes_result_picture_and_metrics(small_g1_correspondence,
         assert (tmp_path / name).is_file(), name
     metrics = json.loads((tmp_path / "demo_g1_metrics.json").read_text())
     assert metrics["frames"] == 10 and metrics["joint_limits"]["count"] == 0
+    # the summary says the planted-foot sliding the report holds, and the source's own
+    ps = metrics["planted_sliding"]
+    assert ps["frames"] > 0
+    assert (f"where the source foot is planted {100 * ps['mean']:.2f} cm/s (source {100 * ps['source_mean']:.2f})"
+            in capsys.readouterr().err)
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -86,7 +86,10 @@ def run(args: argparse.Namespace) -> int:
           f"{100 * m['self_penetration']['max_depth']:.2f} cm; joint-limit violations "
           f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s"
           + (f" (source, scaled to the robot: {m['source_foot_sliding']['mean']:.3f})"
-             if m.get("source_foot_sliding") else ""), file=sys.stderr)
+             if m.get("source_foot_sliding") else "")
+          + (f"; where the source foot is planted {100 * m['planted_sliding']['mean']:.2f} cm/s (source "
+             f"{100 * m['planted_sliding']['source_mean']:.2f})"
+             if m.get("planted_sliding") and m["planted_sliding"]["frames"] else ""), file=sys.stderr)
     if "scene" in m:
         print("  scene penetration max " + ", ".join(f"{k} {100 * v['max_depth']:.2f} cm"
                                                       for k, v in m["scene"]["objects"].items())
