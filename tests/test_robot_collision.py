@@ -92,8 +92,11 @@ def test_self_distances_agree_with_brute_force(g1, g1_set, rng):
         everything = cs.self_distances(q, threshold=np.inf)
         assert len(everything.phi) == len(cs.pairs)
         # the bounding-sphere filter never drops a pair that is closer than the threshold
+        # and keeps no farther one; ``rows`` are the pairs' rows of ``cs.pairs``
         close = {tuple(p) for p, d in zip(everything.pairs, everything.phi) if d < 0.05}
-        assert close <= {tuple(p) for p in s.pairs}
+        assert close == {tuple(p) for p in s.pairs}
+        np.testing.assert_array_equal(cs.pairs[s.rows], s.pairs)
+        np.testing.assert_array_equal(cs.pairs[everything.rows], everything.pairs)
         np.testing.assert_array_equal(s.joint_ids, cs.joint_ids[s.pairs])
         hulls = 0
         for (a, b), d, pa, pb, n in zip(s.pairs, s.phi, s.pa, s.pb, s.normal):

@@ -91,11 +91,5 @@ def self_distances(collision_set, q: np.ndarray, threshold: float = 0.1, update:
     """Distances below ``threshold`` (m) of the checked self pairs at ``q`` (bounding-sphere broad phase)."""
     cs = collision_set
     sd = cs.self_distances(q, threshold=threshold if np.isfinite(threshold) else 1e9, update=update)
-    keep = np.flatnonzero(sd.phi < threshold)
-    pairs = np.asarray(cs.pairs, dtype=np.int64).reshape(-1, 2)
-    key = pairs[:, 0] * cs.n_objects + pairs[:, 1]
-    order = np.argsort(key)
-    want = sd.pairs[keep, 0] * cs.n_objects + sd.pairs[keep, 1]
-    rows = order[np.searchsorted(key, want, sorter=order)]
-    return Distances(sd.phi[keep], sd.pa[keep], sd.pb[keep], sd.normal[keep], sd.joint_ids[keep, 0],
-                     sd.joint_ids[keep, 1], cs.n_objects + rows)
+    return Distances(sd.phi, sd.pa, sd.pb, sd.normal, sd.joint_ids[:, 0], sd.joint_ids[:, 1],
+                     cs.n_objects + sd.rows)

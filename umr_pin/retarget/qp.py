@@ -303,7 +303,9 @@ class StepQP:
         eta = self.settings.trust_radius
         # a new problem: its working set starts from the rows (block name, row id) that ended in
         # the last working set (the next iteration or frame of a pass has mostly the same ones)
-        self._ws_hint = np.flatnonzero(np.isin(self._keys, self._ws_keys) & (self._keys >= 0))
+        # (an all-pairs comparison: the last set has a handful of keys, np.isin sorts both arrays)
+        hit = (self._keys[:, None] == self._ws_keys[None, :]).any(axis=1) if len(self._ws_keys) else None
+        self._ws_hint = np.flatnonzero(hit & (self._keys >= 0)) if hit is not None else np.zeros(0, np.int64)
 
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
         if res is not None:
@@ -395,8 +397,11 @@ class StepQP:
         """
         tol = self.settings.eps_abs
         n = len(g)  # nv, or nv + slacks
-        finite = np.flatnonzero(np.isfinite(lo) | np.isfinite(up))
-        W = self._ws_hint[np.isin(self._ws_hint, finite)] if self._ws_hint is not None else finite[:0]
+        bounded = np.isfinite(lo) | np.isfinite(up)
+        finite = np.flatnonzero(bounded)
+        W = self._ws_hint[bounded[self._ws_hint]] if self._ws_hint is not None else finite[:0]
+        inW = np.zeros(len(lo), dtype=bool)
+        inW[W] = True
         Cf, lof, upf = C[finite], lo[finite], up[finite]
         sizes = [m for m in WORKING_SET_SIZES if m < len(lo)] + [len(lo)]
         while True:
@@ -411,7 +416,7 @@ class StepQP:
             excess = np.maximum(lof - Cx, Cx - upf)
             viol = excess > tol
             bad = finite[viol]
-            keep = ~np.isin(bad, W)
+            keep = ~inW[bad]
             bad, excess = bad[keep], excess[viol][keep]
             if len(bad) > WORKING_SET_ADD:
                 bad = bad[np.argsort(-excess)[:WORKING_SET_ADD]]
@@ -422,6 +427,7 @@ class StepQP:
                 self._ws_hint, self._ws_keys = W, self._keys[W[near]]
                 return x, status, ok
             W = np.concatenate([W, bad])
+            inW[bad] = True
 
     def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack, slack_cost=None) -> StepResult | None:
         """The LM search on lambda; ``None`` when a solve fails."""

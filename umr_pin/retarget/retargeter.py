@@ -532,7 +532,7 @@ class Retargeter:
                     f = cs.floor_distances(q, floor_z=cst.z_floor, update=False, objects=near)
                     worst = max(worst, cst.floor_margin - float(f.phi.min()))
             if cst.self_collision:
-                sd = cs.self_distances(q, threshold=0.0, update=False)
+                sd = cs.self_distances(q, threshold=cst.self_margin, update=False)  # the pairs inside the margin
                 if len(sd.phi):
                     worst = max(worst, cst.self_margin - float(sd.phi.min()))
         return worst

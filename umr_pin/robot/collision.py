@@ -65,10 +65,11 @@ class FloorDistances(NamedTuple):
 
 
 class SelfDistances(NamedTuple):
-    """Signed distances of the self pairs that may be closer than the threshold (every closer pair).
+    """Signed distances of the self pairs closer than the threshold.
 
     Attributes:
         pairs: (m, 2) object indices (a, b) into :attr:`CollisionSet.objects`.
+        rows: (m,) their rows in :attr:`CollisionSet.pairs`.
         phi: (m,) metres, negative when the pair overlaps (penetration depth).
         pa, pb: (m, 3) world witness points on a and on b.
         normal: (m, 3) unit vector from a to b (``pb - pa = phi * normal`` when separated).
@@ -76,6 +77,7 @@ class SelfDistances(NamedTuple):
     """
 
     pairs: np.ndarray
+    rows: np.ndarray
     phi: np.ndarray
     pa: np.ndarray
     pb: np.ndarray
@@ -217,6 +219,8 @@ class CollisionSet:
         self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
+        self._pair_a, self._pair_b = self.pairs[:, 0].copy(), self.pairs[:, 1].copy()
+        self._pair_r = self._radii[self._pair_a] + self._radii[self._pair_b]
         self._pair_index = self._pair_offset + np.flatnonzero(keep)
         # self pairs are evaluated in C++ by pin.computeDistances over the active pairs only; the
         # active set follows the bounding-sphere filter and is toggled incrementally between calls
@@ -317,10 +321,9 @@ class CollisionSet:
         return FloorDistances(phi - floor_z, pts, self.joint_ids[ids])
 
     def self_distances(self, q: np.ndarray, threshold: float = SELF_THRESHOLD, update: bool = True) -> SelfDistances:
-        """Signed distances at ``q`` of the checked pairs that may be closer than ``threshold`` (m).
+        """Signed distances at ``q`` of the checked pairs closer than ``threshold`` (m).
 
-        Every pair closer than ``threshold`` is in the answer; so may be a few farther ones.  A pair
-        is computed (coal GJK / EPA) unless a lower bound of its distance reaches ``threshold``:
+        A pair is computed (coal GJK / EPA) unless a lower bound of its distance reaches ``threshold``:
         the bounding-sphere gap ``|c_a - c_b| - r_a - r_b``, or, from its last computed distance
         ``phi_0`` (at any earlier query of this set),
 
@@ -334,9 +337,8 @@ class CollisionSet:
         if update:
             self.update(q)
         c, r = self.world_spheres()
-        a, b = self.pairs[:, 0], self.pairs[:, 1]
-        gap = np.linalg.norm(c[a] - c[b], axis=1) - r[a] - r[b]
-        want = gap < threshold
+        d = c[self._pair_a] - c[self._pair_b]
+        want = np.sqrt(np.einsum("ij,ij->i", d, d)) - self._pair_r < threshold  # the sphere gap
         cand = np.flatnonzero(want & (self._last_phi >= threshold))
         if len(cand):  # the bound from the last computed distance, for pairs that were far then
             R = self._rotations
@@ -354,28 +356,31 @@ class CollisionSet:
         self._active = want
         sel = np.flatnonzero(want)
         pin.computeDistances(gm, gd)
-        m = len(sel)
-        phi = np.empty(m)
-        pa = np.empty((m, 3))
-        pb = np.empty((m, 3))
-        nrm = np.empty((m, 3))
         results = self._results
-        for i, k in enumerate(self._pair_index[sel].tolist()):
-            res = results[k]
-            phi[i] = res.min_distance
-            pa[i] = res.getNearestPoint1()
-            pb[i] = res.getNearestPoint2()
+        index = self._pair_index[sel].tolist()
+        phi = np.array([results[k].min_distance for k in index], dtype=float).reshape(-1)
         ab = self.pairs[sel]
         self._last_phi[sel] = phi
         self._last_R[sel] = self._rotations[ab]
         self._last_c[sel] = c[ab]
+        # witness points of the pairs closer than the threshold only (about half of those computed)
+        close = np.flatnonzero(phi < threshold)
+        m = len(close)
+        pa = np.empty((m, 3))
+        pb = np.empty((m, 3))
+        nrm = np.empty((m, 3))
+        for i, k in enumerate(close.tolist()):
+            res = results[index[k]]
+            pa[i] = res.getNearestPoint1()
+            pb[i] = res.getNearestPoint2()
+        phi, rows = phi[close], sel[close]
         # coal: pb - pa = phi * normal (normal from a to b); read the normal only where phi ~ 0
         touching = np.abs(phi) < 1e-9
         nrm[~touching] = (pb[~touching] - pa[~touching]) / phi[~touching, None]
         for i in np.flatnonzero(touching):
-            nrm[i] = results[int(self._pair_index[sel[i]])].normal
-        pairs = self.pairs[sel]
-        return SelfDistances(pairs, phi, pa, pb, nrm, self.joint_ids[pairs].reshape(-1, 2))
+            nrm[i] = results[int(self._pair_index[rows[i]])].normal
+        pairs = self.pairs[rows]
+        return SelfDistances(pairs, rows, phi, pa, pb, nrm, self.joint_ids[pairs].reshape(-1, 2))
 
     def __repr__(self) -> str:
         return f"CollisionSet({self.robot.id!r}, objects={self.n_objects}, pairs={len(self.pairs)})"
