@@ -42,6 +42,24 @@ def test_matches_pinocchio_frames(g1, rng):
         np.testing.assert_allclose(kin.Jn[i], -np.cross(kin.normals[i][:, None], J[3:], axis=0), atol=1e-12)
 
 
+def test_large_sets_placed_joint_by_joint_match_pinocchio_frames(g1, rng):
+    # from WORLD_BY_JOINT points on a whole set is transformed per joint, below in one batch
+    from umr_pin.retarget.points import WORLD_BY_JOINT
+
+    model = pin.Model(g1)
+    bp = random_points(model, WORLD_BY_JOINT + 7, rng)
+    fids = bp.add_frames(model)
+    data = model.createData()
+    kin = bp.evaluate(model, data, random_q(model, rng))
+    pin.updateFramePlacements(model, data)
+    for i in rng.choice(len(bp), 200, replace=False):
+        M = data.oMf[int(fids[i])]
+        np.testing.assert_allclose(kin.positions[i], M.translation, atol=1e-12)
+        np.testing.assert_allclose(kin.normals[i], M.rotation @ bp.local_normals[i], atol=1e-12)
+    np.testing.assert_allclose(bp.positions(data), kin.positions, atol=1e-13)
+    np.testing.assert_allclose(bp.normals(data), kin.normals, atol=1e-13)
+
+
 def test_below_is_a_superset_of_the_points_under_a_height_and_skips_far_links(g1, rng):
     model = pin.Model(g1)
     bp = random_points(model, 400, rng)

@@ -43,6 +43,9 @@ from umr_pin.robot.kinematics import stacked_joint_jacobians as joint_jacobians
 __all__ = ["BoundPoints", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements", "point_kinematics",
            "skew", "world_point_jacobians"]
 
+#: A whole point set of at least this many points is placed joint by joint (:meth:`BoundPoints._world`).
+WORLD_BY_JOINT = 2048
+
 
 @dataclass(frozen=True)
 class PointKinematics:
@@ -179,12 +182,13 @@ class BoundPoints:
         """R_j x + o_j (or R_j x) of points ``local`` (N, 3) on the joints ``inv`` indexes in the
         placements ``R``, ``o`` (from :meth:`_select` and :func:`joint_placements`).
 
-        ``whole``: ``local`` is every point of the set in order, transformed with one (n_j, 3) @
-        (3, 3) product per parent joint (contiguous slices of the joint-sorted points, one scatter at
-        the end: 3x faster than a batched (N, 3, 3) @ (N, 3, 1) product for 4096 points).
+        ``whole``: ``local`` is every point of the set in order; from :data:`WORLD_BY_JOINT` points
+        on it is transformed with one (n_j, 3) @ (3, 3) product per parent joint (contiguous slices
+        of the joint-sorted points, one scatter at the end): 172 vs 226 us for 4096 points on 26
+        joints, but 81 vs 33 us for 449 (the batched product wins below ~2000).
         """
-        if not whole:
-            out = (R[inv] @ local[:, :, None])[:, :, 0]
+        if not whole or len(local) < WORLD_BY_JOINT:
+            out = np.einsum("nij,nj->ni", R[inv], local)
             return out + o[inv] if translate else out
         srt = local[self._order]
         st = self._starts
