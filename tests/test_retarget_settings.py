@@ -25,13 +25,13 @@ def test_toml_round_trip(tmp_path):
 
 
 def test_a_partial_table_keeps_the_other_defaults_of_retarget_settings():
-    # RetargetSettings().solver differs from the bare SolverSettings() (3 iterations, cost_tol 1e-2
+    # RetargetSettings().solver differs from the bare SolverSettings() (3 iterations, cost_tol 3e-2
     # vs 1 and 1e-6): setting one key of [solver.qp] must not reset [solver] to the bare defaults
     d = RetargetSettings()
     s = RetargetSettings.from_dict({"solver": {"qp": {"max_rows": 128}}})
     assert s.solver.qp.max_rows == 128
     assert s.solver == dataclasses.replace(d.solver, qp=dataclasses.replace(d.solver.qp, max_rows=128))
-    assert s.solver.iters == 3 and s.solver.cost_tol == 1e-2
+    assert s.solver.iters == 3 and s.solver.cost_tol == 3e-2
     assert RetargetSettings.from_dict({"solver": {"iters": 2}}).solver.step_tol == d.solver.step_tol
     assert RetargetSettings.from_dict({}) == d
 

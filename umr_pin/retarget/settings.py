@@ -261,13 +261,19 @@ class PostprocessSettings:
 
 
 def _default_solver() -> SolverSettings:
-    # 1-3 steps per later frame with early stop (the reference takes exactly one).  cost_tol 1e-2
-    # (stop when a step changes the frame cost by < 1 %): on the G1 demo 1.8 iterations per frame
-    # instead of 2.3 with cost_tol 1e-3, mean frame cost 0.06789 vs 0.06783, 28 % faster.
+    # 1-3 steps per later frame with early stop (the reference takes exactly one).  cost_tol 3e-2
+    # (stop when a step changes the frame cost by < 3 %): over 7 robots x 3 clips (demo, CMU
+    # 131_01, 131_03) 1.64 instead of 1.93 iterations per frame with cost_tol 1e-2, the same
+    # surface fidelity (mean ratio 1.000), floor / self penetration and limits, planted sliding demo
+    # 0.84 vs 0.81 cm/s and CMU 2.94 vs 3.06, jerk p95 -5 %; G1 demo 2-4 % faster (a later
+    # iteration reuses the frame's geometry rows: the first one carries most of a frame's cost).
+    # 1e-1: 1.35 iterations, a 2.6 mm self-penetration on one clip.  One step per frame (the
+    # reference): planted sliding 3.6 instead of 0.9 cm/s on the GR2T2 demo, fidelity 4 % worse.
+    # (cost_tol 1e-2 against 1e-3 earlier: 1.8 vs 2.3 iterations on the G1 demo, 28 % faster.)
     # hold_tol 1 mm: no early stop while a held point is dragged more than 1 mm out of its no-slip
     # band by the (nonlinear) step; GR2T2 demo planted sliding 2.35 -> 0.86 cm/s, G1 demo 1.78
     # iterations per frame as before (0.1 mm: 1.94 iterations, no better on the CMU clips).
-    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=1e-2, hold_tol=1e-3, qp=QPSettings())
+    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=3e-2, hold_tol=1e-3, qp=QPSettings())
 
 
 @dataclass(frozen=True)
