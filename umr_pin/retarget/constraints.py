@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 FLOOR_BAND = 0.05
 #: Reference maximum number of floor rows.
 FLOOR_MAX_ROWS = 128
-#: Candidate threshold of collision pairs, metres.
+#: Reference candidate threshold of collision pairs, metres (RetargetSettings: 0.05, settings.py says why).
 COLLISION_THRESHOLD = 0.1
 #: Reference self-collision margin (metres; negative: 1 mm of penetration tolerated).
 SELF_COLLISION_MARGIN = -0.001

@@ -209,7 +209,10 @@ class ConstraintSettings:
             linearised rows overshoot the margin by ~0.2 mm, so -0.001 gave 1.22 mm on the G1 demo
             (hip against torso, 1.2 % of frames; over the evaluator's 1 mm tolerance); 0 gives
             0.07 mm with the same tracking and foot sliding.
-        collision_threshold: candidate distance of collision rows (m).
+        collision_threshold: candidate distance of collision rows (m).  0.05 (the reference: 0.1):
+            over 7 robots x 3 clips the same floor and self penetration, fidelity, contacts and
+            sliding as 0.1, with 43 instead of 84 self pairs computed per query on the G1 demo (13
+            instead of 50 rows) and 4-6 % more frames/s; 0.03 let one clip reach 1.36 mm.
         collision_max_rows: at most this many rows per collision block.
     """
 
@@ -221,7 +224,7 @@ class ConstraintSettings:
     floor_margin: float = 0.0
     self_collision: bool = True
     self_margin: float = 0.0
-    collision_threshold: float = 0.1
+    collision_threshold: float = 0.05
     collision_max_rows: int = 64
 
 
