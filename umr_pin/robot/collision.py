@@ -331,8 +331,9 @@ class CollisionSet:
 
         where ``delta_k`` bounds how far any point of object k moved since then (sphere centre c_k,
         radius r_k, rotation angle theta_k of R_k,0^T R_k).  On the G1 demo the spheres let ~108
-        pairs through at 0.1 m, ~49 are closer; the bound skips ~21 of the others per query (87
-        computed).
+        pairs through at 0.1 m, ~49 are closer; the bound skips ~21 of the others per query (84-87
+        computed); at 0.05 m (the retargeter's default) 43 are computed and 13 are closer.  Witness
+        points are read for the closer pairs only.
         """
         if update:
             self.update(q)
