@@ -44,9 +44,9 @@ def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray,
     if not ids:
         return np.zeros((0, 3, 3)), np.zeros((0, 3))
     if len(ids) > PLACEMENTS_ONE_BY_ONE:
-        # ``data.oMi`` is a fresh copy of the whole vector on every attribute access: one copy
-        # iterated (27 us on G1's 31 joints, whatever the subset) beats one access per joint
-        # (~1.7 us each: 52 us for 30 joints, 18.5 us for 13)
+        # every element read of ``data.oMi`` makes a Python SE3: iterating the whole vector (24-27
+        # us on G1's 31 joints, whatever the subset) beats one indexed read per joint (1.1-1.7 us
+        # each: ~40 us for 26 joints, 18.5 us for 13)
         H = np.array([M.homogeneous for M in data.oMi])[ids]
     else:
         H = np.stack([data.oMi[j].homogeneous for j in ids])
