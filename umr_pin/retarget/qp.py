@@ -304,8 +304,8 @@ class StepQP:
         # a new problem: its working set starts from the rows (block name, row id) that ended in
         # the last working set (the next iteration or frame of a pass has mostly the same ones)
         # (an all-pairs comparison: the last set has a handful of keys, np.isin sorts both arrays)
-        hit = (self._keys[:, None] == self._ws_keys[None, :]).any(axis=1) if len(self._ws_keys) else None
-        self._ws_hint = np.flatnonzero(hit & (self._keys >= 0)) if hit is not None else np.zeros(0, np.int64)
+        hit = (self._keys[:, None] == self._ws_keys[None, :]).any(axis=1)
+        self._ws_hint = np.flatnonzero(hit & (self._keys >= 0))
 
         res = self._trust_solve(H, g, C, lo, up, lb, ub, eta, slack=None)
         if res is not None:
