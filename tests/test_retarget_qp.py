@@ -111,8 +111,10 @@ def test_working_set_gives_the_full_qp_answer_with_fewer_rows(rng):
                                                                                              atol=1e-7)))
                      for b in rows)
         assert active >= 1  # the rows matter: the unconstrained step violates some
-        sizes |= {n_in for _, n_in in ws._solvers}
-    assert min(sizes) < 150 and all(n in (*WORKING_SET_SIZES, 200) for n in sizes)
+        sizes |= {n_in for _, n_in, _ in ws._solvers}
+    # the joint limits ride in the working set as rows (no ProxSuite box) after the 200 stacked rows
+    assert not any(box for _, _, box in ws._solvers)
+    assert min(sizes) < 150 and all(n in (*WORKING_SET_SIZES, 200 + NV) for n in sizes)
 
 
 
@@ -128,7 +130,7 @@ def test_working_set_adds_the_most_violated_rows_first(rng):
     ref = StepQP(NV, settings=QPSettings(max_rows=128, trust_radius=np.inf, working_set=False)).solve(r, J, rows=rows)
     np.testing.assert_allclose(got.dq, ref.dq, atol=1e-6)
     assert abs(got.dq[10] - 1.0) < 1e-6
-    assert max(n_in for _, n_in in qp._solvers) == WORKING_SET_SIZES[1]  # 8 rows at most, no 128-row QP
+    assert max(n_in for _, n_in, _ in qp._solvers) == WORKING_SET_SIZES[1]  # 8 rows at most, no 128-row QP
 
 def test_infeasible_rows_fall_back_to_slack(rng):
     r, J = problem(rng, scale=0.1)
@@ -258,3 +260,5 @@ def test_multiplier_signs_against_infinite_bounds_are_caught():
     assert not _signs_agree(np.array([0.0, -3.0, 0.0]), lo, up, lb, ub)  # row 1 against -inf
     assert not _signs_agree(np.array([0.0, 0.0, 1.0]), lo, up, lb, ub)  # the box entry against +inf
     assert _signs_agree(np.array([1e-9, 0.0, 0.0]), lo, up, lb, ub)  # below the relative tolerance
+    assert _signs_agree(np.array([-2.0, 3.0]), lo, up, None, None)  # no box: rows only
+    assert not _signs_agree(np.array([2.0, 0.0]), lo, up, None, None)

@@ -55,7 +55,7 @@ from umr_pin.errors import ConfigError
 from umr_pin.retarget.blocks import LinkRows, check_array, check_index, check_weights, point_link_rows, point_rows
 from umr_pin.retarget.collision import Distances
 from umr_pin.retarget.constraints import ConstraintRows
-from umr_pin.retarget.points import BoundPoints, PointKinematics, world_point_jacobians
+from umr_pin.retarget.points import BoundPoints, PointKinematics, joint_placements, world_point_jacobians
 
 #: Reference contact distance tau_c (m).
 TAU_C = 0.1
@@ -294,8 +294,8 @@ class EnvironmentCollision:
         pin.computeJointJacobians(model, data, q)
         cs.update(q)
         objs = cs.objects
-        H = np.array([data.oMi[o.joint_id].homogeneous for o in objs])
-        centres = np.einsum("nij,nj->ni", H[:, :3, :3], np.array([o.center for o in objs])) + H[:, :3, 3]
+        R, o_ = joint_placements(data, [o.joint_id for o in objs])
+        centres = np.einsum("nij,nj->ni", R, np.array([o.center for o in objs])) + o_
         radii = np.array([o.radius for o in objs])
         gap = (np.linalg.norm(centres[:, None] - P.centres[None], axis=2) - radii[:, None] - P.radii[None])
         ia, ib = np.nonzero(gap < thr)

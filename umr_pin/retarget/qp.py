@@ -14,12 +14,16 @@ box and rows.
 
 One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
-constraints ran to the iteration limit on this machine), with the PrimalDualLDLT backend (ProxSuite's
+constraints ran to the iteration limit on this machine, and so did one without a box from the
+previous working-set round's x and multipliers: 12-19 ms per run on average), with the PrimalDualLDLT backend (ProxSuite's
 automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 steps PrimalDualLDLT
 took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The rows go to the
 solver through a working set (``working_set``, :meth:`StepQP._working_set`): only the rows a
 solve finds violated or active, padded to one of a few fixed sizes (``-inf <= 0 dq <= inf``), each
-size one reused object; without it every solve has ``max_rows`` rows.  A warm solve whose
+size one reused object; without it every solve has ``max_rows`` rows.  The working set carries the
+joint limits too, as rows after the stacked ones (:meth:`StepQP._box_rows`), so a solve has no
+ProxSuite box (2 nv bounds in every solve): on recorded G1 steps 0.30 instead of 0.34 ms per
+ProxSuite run.  A warm solve whose
 multipliers push against an infinite bound is redone cold (:func:`_signs_agree`: ProxSuite can keep
 such a multiplier and report "solved" off the minimiser).
 
@@ -155,15 +159,16 @@ class StepResult:
 class _Solver:
     """One reusable ProxSuite object for a fixed (n, n_in)."""
 
-    def __init__(self, n: int, n_in: int, settings: QPSettings, stats: dict[str, int]) -> None:
+    def __init__(self, n: int, n_in: int, settings: QPSettings, stats: dict[str, int], box: bool = True) -> None:
         self.shape = (n, n_in)
+        self.box = box
         self.settings = settings
         self.stats = stats
         self._fresh()
 
     def _fresh(self) -> None:
         """A new ProxSuite object (``init`` alone keeps the previous result as the warm start)."""
-        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], True,
+        self.qp = proxqp.dense.QP(self.shape[0], 0, self.shape[1], self.box,
                                   dense_backend=proxqp.dense.DenseBackend.PrimalDualLDLT)
         s = self.qp.settings
         s.eps_abs = self.settings.eps_abs
@@ -189,11 +194,12 @@ class _Solver:
 
     def _run(self, H, g, C, lo, up, lb, ub, precondition: bool,
              check_signs: bool = False) -> tuple[np.ndarray, str, bool]:
+        box = (lb, ub) if self.box else ()
         if not self.initialised:
-            self.qp.init(H, g, None, None, C, lo, up, lb, ub, compute_preconditioner=precondition)
+            self.qp.init(H, g, None, None, C, lo, up, *box, compute_preconditioner=precondition)
             self.initialised = True
         else:
-            self.qp.update(H, g, None, None, C, lo, up, lb, ub)
+            self.qp.update(H, g, None, None, C, lo, up, *box)
         self.qp.solve()
         out = self.qp.results.info.status
         status = out.name
@@ -242,10 +248,10 @@ class StepQP:
         self.stats = {"solves": 0, "warm_failures": 0, "sign_failures": 0}
 
     # --- assembly -----------------------------------------------------------------------------
-    def _solver(self, n: int, n_in: int) -> _Solver:
-        key = (n, n_in)
+    def _solver(self, n: int, n_in: int, box: bool = True) -> _Solver:
+        key = (n, n_in, box)
         if key not in self._solvers:
-            self._solvers[key] = _Solver(n, n_in, self.settings, self.stats)
+            self._solvers[key] = _Solver(n, n_in, self.settings, self.stats, box)
         return self._solvers[key]
 
     def _stack_rows(self, rows: Sequence[ConstraintRows]
@@ -279,6 +285,19 @@ class StepQP:
         self._keys = keys
         return C, lo, up, relax, k, optional
 
+    def _box_rows(self, C, lo, up, relax, optional, lb, ub):
+        """The finite joint-limit bounds as rows ``lb_i <= dq_i <= ub_i`` after the stacked rows
+        (hard, key ``("box", i)``), so that the working set carries only the active ones: a
+        ProxSuite box holds all 2 nv bounds in every solve."""
+        dofs = np.flatnonzero(np.isfinite(lb) | np.isfinite(ub))
+        E = np.zeros((len(dofs), self.nv))
+        E[np.arange(len(dofs)), dofs] = 1.0
+        code = self._row_names.setdefault("box", len(self._row_names))
+        self._keys = np.concatenate([self._keys, (code << 32) + dofs])
+        no = np.zeros(len(dofs), dtype=bool)
+        return (np.vstack([C, E]), np.concatenate([lo, lb[dofs]]), np.concatenate([up, ub[dofs]]),
+                np.concatenate([relax, no]), np.concatenate([optional, no]))
+
     # --- solving -----------------------------------------------------------------------------
     def solve(self, r: np.ndarray, J: np.ndarray, lb: np.ndarray | None = None, ub: np.ndarray | None = None,
               rows: Sequence[ConstraintRows] = ()) -> StepResult:
@@ -300,6 +319,9 @@ class StepQP:
         H[np.diag_indices(nv)] += self.settings.damping
         g = np.asarray(Jtr, dtype=float).reshape(nv)
         C, lo, up, relax, k, optional = self._stack_rows(rows)
+        if self.settings.working_set:
+            C, lo, up, relax, optional = self._box_rows(C, lo, up, relax, optional, lb, ub)
+            lb = ub = None
         eta = self.settings.trust_radius
         # a new problem: its working set starts from the rows (block name, row id) that ended in
         # the last working set (the next iteration or frame of a pass has mostly the same ones)
@@ -351,7 +373,7 @@ class StepQP:
                 x, status, ok = self._solver(nv, len(lo)).solve(Hl, g, C, lo, up, lb, ub)
             if ok:
                 ok = _violation(C, lo, up, x) <= self.settings.feasibility_tol and \
-                    _box_violation(lb, ub, x) <= self.settings.feasibility_tol
+                    (lb is None or _box_violation(lb, ub, x) <= self.settings.feasibility_tol)
             return x, np.zeros(0), status, ok
         # one slack per row of the mask, their number padded to a multiple of SLACK_PAD (a few
         # reusable solver shapes); the padding slacks are free, decoupled variables that stay 0
@@ -367,15 +389,15 @@ class StepQP:
         Cs = np.zeros((m, n))
         Cs[:, :nv] = C
         Cs[rows, nv + np.arange(k)] = 1.0
-        lbs = np.concatenate([lb, np.full(n - nv, -np.inf)])
-        ubs = np.concatenate([ub, np.full(n - nv, np.inf)])
+        lbs = None if lb is None else np.concatenate([lb, np.full(n - nv, -np.inf)])
+        ubs = None if ub is None else np.concatenate([ub, np.full(n - nv, np.inf)])
         if self.settings.working_set:
             x, status, ok = self._working_set(Hs, gs, Cs, lo, up, lbs, ubs)
         else:
             x, status, ok = self._solver(n, m).solve(Hs, gs, Cs, lo, up, lbs, ubs)
         if ok:
             ok = _violation(Cs, lo, up, x) <= self.settings.feasibility_tol and \
-                _box_violation(lbs, ubs, x) <= self.settings.feasibility_tol
+                (lbs is None or _box_violation(lbs, ubs, x) <= self.settings.feasibility_tol)
         return x[:nv], x[nv:nv + k], status, ok
 
     def _working_set(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
@@ -409,7 +431,7 @@ class StepQP:
             Cw = np.zeros((m, n))
             low, upw = np.full(m, -np.inf), np.full(m, np.inf)
             Cw[:len(W)], low[:len(W)], upw[:len(W)] = C[W], lo[W], up[W]
-            x, status, ok = self._solver(n, m).solve(H, g, Cw, low, upw, lb, ub)
+            x, status, ok = self._solver(n, m, box=lb is not None).solve(H, g, Cw, low, upw, lb, ub)
             if not ok:
                 return x, status, ok
             Cx = Cf @ x
@@ -493,8 +515,8 @@ def _signs_agree(z, lo, up, lb, ub, tol: float = DUAL_SIGN_TOL) -> bool:
     to 1e-3 rad off, objective 4.5e-4 too high, on a test sequence of related problems.
     """
     z = np.asarray(z, dtype=float)
-    lower = np.concatenate([lo, lb])
-    upper = np.concatenate([up, ub])
+    lower = lo if lb is None else np.concatenate([lo, lb])
+    upper = up if ub is None else np.concatenate([up, ub])
     tol = tol * max(1.0, float(np.abs(z).max(initial=0.0)))
     return not bool(np.any((z > tol) & np.isinf(upper)) or np.any((z < -tol) & np.isinf(lower)))
 

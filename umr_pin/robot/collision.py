@@ -40,6 +40,7 @@ import pinocchio as pin
 import trimesh
 
 from umr_pin.errors import ConfigError
+from umr_pin.robot.kinematics import joint_placements
 from umr_pin.robot.surface import LinkPart
 
 log = logging.getLogger(__name__)
@@ -288,9 +289,9 @@ class CollisionSet:
         """Bounding spheres (centres (n, 3) world, radii (n,)) at the placements of the last :meth:`update`
         (computed once per update: the floor and the self broad phases both read them)."""
         if self._spheres is None:
-            H = np.array([M.homogeneous for M in self._pin_data.oMi])[self.joint_ids]
-            self._rotations = H[:, :3, :3]
-            self._spheres = np.einsum("nij,nj->ni", H[:, :3, :3], self._centers) + H[:, :3, 3]
+            R, o = joint_placements(self._pin_data, self.joint_ids)
+            self._rotations = R
+            self._spheres = np.einsum("nij,nj->ni", R, self._centers) + o
             self._spheres.flags.writeable = False
         return self._spheres, self._radii
 

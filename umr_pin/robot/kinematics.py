@@ -19,10 +19,6 @@ import numpy as np
 import pinocchio as pin
 
 
-#: Up to this many joints :func:`joint_placements` reads ``data.oMi`` joint by joint.
-PLACEMENTS_ONE_BY_ONE = 18
-
-
 def skew(a: np.ndarray) -> np.ndarray:
     """Cross-product matrices (N, 3, 3) of vectors (N, 3): ``skew(a)[n] @ b == cross(a[n], b)``."""
     a = np.asarray(a, dtype=float).reshape(-1, 3)
@@ -43,13 +39,11 @@ def joint_placements(data: pin.Data, joint_ids: np.ndarray) -> tuple[np.ndarray,
     ids = np.asarray(joint_ids).tolist()
     if not ids:
         return np.zeros((0, 3, 3)), np.zeros((0, 3))
-    if len(ids) > PLACEMENTS_ONE_BY_ONE:
-        # every element read of ``data.oMi`` makes a Python SE3: iterating the whole vector (24-27
-        # us on G1's 31 joints, whatever the subset) beats one indexed read per joint (1.1-1.7 us
-        # each: ~40 us for 26 joints, 18.5 us for 13)
-        H = np.array([M.homogeneous for M in data.oMi])[ids]
-    else:
-        H = np.stack([data.oMi[j].homogeneous for j in ids])
+    # ``data.oMi[j]`` makes a Python SE3 per element read (1.1-1.7 us); ``tolist()`` hands out
+    # references to the placements in one call (2.4 us for G1's 31 joints): 12.9 vs 27.4 us for
+    # 26 joints, 7.8 vs 18.6 us for 13, 5.5 vs 10.3 us for 5
+    oMi = data.oMi.tolist()
+    H = np.array([oMi[j].homogeneous for j in ids])
     return H[:, :3, :3], H[:, :3, 3]
 
 
