@@ -225,6 +225,25 @@ def test_alternating_row_sets_never_fall_back(g1_urdf):
                     assert rw[0].violation(res.dq) <= 1e-5
 
 
+def test_rows_that_need_a_longer_step_than_the_trust_radius_get_the_shortest_one(rng):
+    """Hard rows dq_10 >= 0.5, dq_11 >= 0.3 on trust DoFs (eta 0.4): no lambda meets the cone.
+    The step is the shortest the rows allow (|dq_T| -> 0.583, the joints' share of it on
+    dq_10, dq_11 only), flagged as a trust-region step, in a bounded number of solves (the
+    search once grew lambda to 1e31 and ran ProxSuite to its iteration limit)."""
+    r, J = problem(rng, scale=2.0)
+    A = np.zeros((2, NV))
+    A[0, 10] = A[1, 11] = 1.0
+    rows = [ConstraintRows(A, np.array([0.5, 0.3]), np.full(2, np.inf), "floor")]
+    qp = StepQP(NV, settings=QPSettings(max_rows=8))
+    res = qp.solve(r, J, rows=rows)
+    assert res.flags == FLAG_TRUST_REGION and res.solves < 30
+    assert rows[0].violation(res.dq) <= 1e-6
+    t = res.dq[6:]
+    assert np.linalg.norm(t) == pytest.approx(np.hypot(0.5, 0.3), rel=1e-2)
+    assert np.abs(np.delete(t, [4, 5])).max() < 1e-2  # the other joints barely move
+    assert np.isfinite(res.lam) and res.lam > 0
+
+
 def test_trust_region_with_rows_matches_the_cone_problem(rng):
     # the LM loop under box + rows against SLSQP on the cone-constrained problem itself
     r, J = problem(rng, scale=2.0)

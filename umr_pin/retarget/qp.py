@@ -10,7 +10,9 @@ Levenberg-Marquardt loop: solve with extra damping lambda on the DoFs T,
 H(lambda) = H + lambda I_T, and search lambda >= 0 (secant steps on 1/||dq_T(lambda)||, which is
 nearly linear in lambda, safeguarded by bisection) until (1 - tol) eta <= ||dq_T|| <= eta.  At the
 solution lambda is the cone's multiplier, so this is the KKT point of the cone problem under the same
-box and rows.
+box and rows.  Where the rows need a longer step than eta (the cone problem is infeasible), lambda
+stops at a cap (:data:`LAMBDA_CAP`) and the step there, the shortest the rows allow, is taken
+(flag 2): the floor, collision and held-feet rows win over the trust radius.
 
 One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
@@ -77,6 +79,12 @@ DUAL_SIGN_TOL = 1e-6
 DAMPING = 0.01
 #: Reference L2 trust radius on the joint DoFs (radians).
 TRUST_RADIUS = 0.4
+
+#: The trust-region damping lambda stops at this multiple of H's largest diagonal entry on the
+#: trust DoFs (:meth:`StepQP._trust_solve`).
+LAMBDA_CAP = 1e3
+#: Most tenfold increases of lambda after the secant search (1e-8 to any cap).
+GROW_STEPS = 40
 
 
 @dataclass(frozen=True)
@@ -452,7 +460,16 @@ class StepQP:
             inW[bad] = True
 
     def _trust_solve(self, H, g, C, lo, up, lb, ub, eta, slack, slack_cost=None) -> StepResult | None:
-        """The LM search on lambda; ``None`` when a solve fails."""
+        """The LM search on lambda; ``None`` when a solve fails.
+
+        lambda is capped at ``LAMBDA_CAP`` times the largest diagonal entry of H on the trust DoFs:
+        there dq_T is within ~1/LAMBDA_CAP of its limit, the shortest step the rows allow.  When
+        even that step is longer than eta the rows need it (a deep floor or collision penetration,
+        held feet under a root that jumped): it is taken, flagged as a trust-region step, instead
+        of growing lambda without end (iCub CMU 131_03: lambda up to 1e31, ProxSuite at its
+        iteration limit on those ill-conditioned QPs, then every fallback repeating the search:
+        1.4 s per step, 8 frames/s for the clip).
+        """
         tol = self.settings.trust_tol
         dq, s, status, ok = self._one(H, g, C, lo, up, lb, ub, 0.0, slack, slack_cost)
         solves = 1
@@ -462,14 +479,16 @@ class StepQP:
         eta_ok = eta * (1.0 + 1e-4)  # QP accuracy: a step at the boundary may exceed eta by ~1e-7
         if not np.isfinite(eta) or norm <= eta_ok:
             return StepResult(dq, 0, 0.0, solves, status, s)
+        lam_cap = LAMBDA_CAP * max(float(np.max(np.diag(H)[self.trust_mask], initial=0.0)), 1.0)
         # bracket lam_lo (step too long) < lambda* < lam_hi (short enough); secant steps on
         # phi(lam) = 1/||dq_T(lam)|| - 1/eta (nearly linear in lam), bisection in log lam otherwise
-        lam_lo, lam_hi, best = 0.0, np.inf, None
+        lam_lo, lam_hi, best, at_cap = 0.0, np.inf, None, None
         pts = [(0.0, 1.0 / norm - 1.0 / eta)]
         # first guess: the previous call's lambda (consecutive frames are alike), else ||g_T|| / eta
         # (short enough for an unconstrained QP)
         lam = self._last_lam if self._last_lam > 0 else max(float(np.linalg.norm(g[self.trust_mask])) / eta, 1e-8)
         for _ in range(self.settings.trust_steps):
+            lam = min(lam, lam_cap)
             dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack, slack_cost)
             solves += 1
             if not ok:
@@ -481,6 +500,9 @@ class StepQP:
                     break
             else:
                 lam_lo = lam
+                if lam >= lam_cap:
+                    at_cap = (dq_l, s_l, status_l)
+                    break
             pts.append((lam, 1.0 / max(n_l, 1e-300) - 1.0 / eta))
             (l1, p1), (l2, p2) = pts[-2], pts[-1]
             lam = l2 - p2 * (l2 - l1) / (p2 - p1) if p2 != p1 else np.nan
@@ -489,18 +511,26 @@ class StepQP:
                     lam = 10.0 * lam_lo
                 else:
                     lam = np.sqrt(lam_lo * lam_hi) if lam_lo > 0 else 0.1 * lam_hi
-        if best is None:  # never short enough: grow lambda until it is
-            for _ in range(20):
-                lam = max(lam, 1e-8) * 10.0
-                dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack, slack_cost)
-                solves += 1
-                if not ok:
-                    return None
-                if np.linalg.norm(dq_l[self.trust_mask]) <= eta_ok:
-                    lam_hi, best = lam, (dq_l, s_l, status_l)
-                    break
-            if best is None:
+        for _ in range(GROW_STEPS):  # never short enough: grow lambda until it is, or to the cap
+            if best is not None or at_cap is not None:
+                break
+            lam = min(max(lam, lam_lo, 1e-8) * 10.0, lam_cap)
+            dq_l, s_l, status_l, ok = self._one(H, g, C, lo, up, lb, ub, lam, slack, slack_cost)
+            solves += 1
+            if not ok:
                 return None
+            if np.linalg.norm(dq_l[self.trust_mask]) <= eta_ok:
+                lam_hi, best = lam, (dq_l, s_l, status_l)
+            elif lam >= lam_cap:
+                at_cap = (dq_l, s_l, status_l)
+        if best is None and at_cap is None:
+            return None
+        if best is None:  # the rows need a step longer than eta: the shortest one they allow
+            log.debug("StepQP: the rows need |dq_T| = %.3g > eta = %.3g; taking it",
+                      float(np.linalg.norm(at_cap[0][self.trust_mask])), eta)
+            if slack is None:
+                self._last_lam = 0.0
+            return StepResult(at_cap[0], FLAG_TRUST_REGION, float(lam_cap), solves, at_cap[2], at_cap[1])
         if slack is None:
             self._last_lam = float(lam_hi)
         return StepResult(best[0], FLAG_TRUST_REGION, float(lam_hi), solves, best[2], best[1])
