@@ -205,3 +205,27 @@ def test_human_uses_visual_hulls_and_simple_humanoid_capsules():
     ends = [data.oMi[j].act(e)[2] for j, parts in geo.skeleton.items() for p in parts for e in p.segment[:2]]
     f = cs.floor_distances(q)
     np.testing.assert_allclose(f.phi.min(), min(ends) - geo.radius, atol=1e-6)
+
+
+def test_update_replaces_only_for_a_new_configuration(g1, rng):
+    """update(q) skips the placement pass for the q of the last update, and follows a q changed in
+    place (it keeps a copy): the placements always equal a fresh Pinocchio update at q."""
+    cs = CollisionSet(g1)
+    gd_ref = pin.GeometryData(cs.geometry_model)
+    data = g1.model.createData()
+
+    def check(q):
+        pin.updateGeometryPlacements(g1.model, data, cs.geometry_model, gd_ref, q)
+        for k in range(cs.n_objects):
+            np.testing.assert_allclose(cs.geometry_data.oMg[k].homogeneous, gd_ref.oMg[k].homogeneous, atol=1e-12)
+
+    q = _random_q(g1, rng)
+    cs.update(q)
+    check(q)
+    spheres = cs.world_spheres()[0]
+    cs.update(q.copy())  # same configuration: the spheres of the last update are kept
+    assert cs.world_spheres()[0] is spheres
+    q[7:] += 0.2  # changed in place
+    cs.update(q)
+    check(q)
+    assert not np.allclose(cs.world_spheres()[0], spheres)

@@ -216,6 +216,7 @@ class CollisionSet:
         for req in self.geometry_data.distanceRequests:
             req.enable_signed_distance = True
         self._pin_data = model.createData()
+        self._q: np.ndarray | None = None  # the configuration of the last placement update
         self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
         self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
@@ -280,9 +281,13 @@ class CollisionSet:
 
     # ---------------------------------------------------------------------------------------- queries
     def update(self, q: np.ndarray) -> None:
-        """Place every object at configuration ``q`` (nq,) (forward kinematics included)."""
-        pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data,
-                                     np.asarray(q, dtype=float))
+        """Place every object at configuration ``q`` (nq,) (forward kinematics included); a no-op
+        when the last update had the same ``q`` (a linearisation's floor and self rows both ask)."""
+        q = np.asarray(q, dtype=float)
+        if self._q is not None and np.array_equal(q, self._q):
+            return
+        pin.updateGeometryPlacements(self.robot.model, self._pin_data, self.geometry_model, self.geometry_data, q)
+        self._q = q.copy()
         self._spheres = None
 
     def world_spheres(self) -> tuple[np.ndarray, np.ndarray]:
