@@ -363,10 +363,17 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     if motion.lowest_candidates is not None:
         _, vids = rt.target_map(motion).restricted(motion.lowest_candidates())
     cs = settings.targets.chunk_size
-    t_src = time.perf_counter()
-    for s in range(0, T, cs):
-        motion.vertices(np.arange(s, min(s + cs, T)), vids)
-    t_src = time.perf_counter() - t_src
+
+    def pose() -> float:
+        t = time.perf_counter()
+        for s in range(0, T, cs):
+            motion.vertices(np.arange(s, min(s + cs, T)), vids)
+        return time.perf_counter() - t
+
+    # best of 2 after a warm-up: a process's first posing builds the body's caches (a cold first
+    # call, 3.3 ms per frame instead of ~0.3, once made "solver only" = wall - posing 40 % too fast)
+    pose()
+    t_src = min(pose(), pose())
     # headline: best of 2 plain runs (no timers)
     wall = np.inf
     for _ in range(2):
