@@ -69,12 +69,28 @@ def test_below_is_a_superset_of_the_points_under_a_height_and_skips_far_links(g1
         pin.forwardKinematics(model, data, q)
         z = bp.positions(data)[:, 2]
         for h in np.quantile(z, [0.05, 0.3, 0.7]):
-            got = bp.below(data, h)
+            nf = bp.below(data, h)
+            got = nf.index
             assert np.all(np.diff(got) > 0)  # increasing, no duplicates
             assert set(np.flatnonzero(z < h)) <= set(got.tolist())
+            np.testing.assert_allclose(nf.heights, z[got], atol=1e-13)
+            # whole links: every point of a joint read, and the joint's lowest point
+            assert set(got.tolist()) == set(np.flatnonzero(np.isin(bp.joint_ids, nf.joints)).tolist())
+            for j, low in zip(nf.joints, nf.lowest):
+                assert low == pytest.approx(z[bp.joint_ids == j].min(), abs=1e-13)
             if h == np.quantile(z, 0.05):
                 assert len(got) < len(bp)  # the broad phase leaves the high links out
-        assert len(bp.below(data, z.min() - 1.0)) == 0
+        assert len(bp.below(data, z.min() - 1.0).index) == 0
+    # stored joint by joint (no sort needed) or not: the answer is in index order either way
+    grouped = bp.subset(np.argsort(bp.joint_ids, kind="stable"))
+    shuffled = bp.subset(rng.permutation(len(bp)))
+    assert grouped._ordered and not shuffled._ordered
+    for s in (grouped, shuffled):
+        z = s.positions(data)[:, 2]
+        nf = s.below(data, np.quantile(z, 0.5))
+        assert np.all(np.diff(nf.index) > 0)
+        assert set(np.flatnonzero(z < np.quantile(z, 0.5))) <= set(nf.index.tolist())
+        np.testing.assert_allclose(nf.heights, z[nf.index], atol=1e-13)
 
 
 def test_finite_differences_through_integrate(g1, rng, fd_jacobian):

@@ -26,7 +26,7 @@ import pinocchio as pin
 
 from umr_pin.errors import ConfigError, InputError
 from umr_pin.retarget.collision import Distances, floor_distances, self_distances
-from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.retarget.points import BoundPoints, NearFloor, PointKinematics
 from umr_pin.robot.kinematics import joint_placements
 
 log = logging.getLogger(__name__)
@@ -209,14 +209,16 @@ class FloorPoints:
             near, z_near = np.arange(len(self.points)), kin.positions[:, 2]
         else:
             pin.computeJointJacobians(model, data, q)
-            near = self.points.below(data, self.z_floor + self.band)  # links near the floor only
-            z_near = self.points.heights(data, near) if len(near) else np.zeros(0)
-            idx = near[self.select(z_near)] if len(near) else near
+            nf = self.points.below(data, self.z_floor + self.band)  # links near the floor only
+            near, z_near = nf.index, nf.heights
+            idx = near[self.select(z_near)]
             k = self.points.evaluate(model, data, idx=idx, update=False)
         A, z, ids = k.Jp[:, 2, :], k.positions[:, 2], idx
         if self.refine is not None and len(near):
             # a row only where the subsample is more than REFINE_TOL above the exact lowest vertex
-            low = self._lowest_vertices(data, near, z_near, tol=REFINE_TOL)
+            if kin is not None and kin.points is self.points:
+                nf = _per_joint_lowest(self.points.joint_ids[near], z_near)
+            low = self._lowest_vertices(data, nf.joints, nf.lowest, tol=REFINE_TOL)
             if len(low):
                 kv = self.refine.evaluate(model, data, idx=low, update=False)
                 A = np.concatenate([A, kv.Jp[:, 2, :]])
@@ -228,26 +230,24 @@ class FloorPoints:
         """The lowest height (m) of ``points`` and ``refine`` at the placements in ``data`` (run
         ``pin.forwardKinematics`` first): exact when it is below ``z_floor``, else some height
         >= ``z_floor`` (only links that can reach the floor are read)."""
-        near = self.points.below(data, self.z_floor)
-        if not len(near):
+        nf = self.points.below(data, self.z_floor)
+        if not len(nf.index):
             return np.inf
-        z = self.points.heights(data, near)
-        out = float(z.min())
+        out = float(nf.heights.min())
         if self.refine is not None:
-            low = self._lowest_vertices(data, near, z, self.z_floor)
+            low = self._lowest_vertices(data, nf.joints, nf.lowest, self.z_floor)
             if len(low):
                 out = min(out, float(self.refine.heights(data, low).min()))
         return out
 
-    def _lowest_vertices(self, data: pin.Data, near: np.ndarray, z_near: np.ndarray,
+    def _lowest_vertices(self, data: pin.Data, joints: np.ndarray, lowest: np.ndarray,
                          below: float | None = None, tol: float = 0.0) -> np.ndarray:
-        """Indices into ``refine`` of the lowest vertex of each link that may reach below ``below``
-        (default the band's top) and does, and lies more than ``tol`` below the link's points."""
+        """Indices into ``refine`` of the lowest vertex of each link (``joints``, whose points'
+        lowest heights are ``lowest``) that may reach below ``below`` (default the band's top) and
+        does, and lies more than ``tol`` below the link's points."""
         top = self.z_floor + self.band if below is None else below
-        jid = self.points.joint_ids[near]
-        low = np.full(len(self.coverage), np.inf)
-        np.minimum.at(low, jid, z_near)
-        links = [j for j in np.flatnonzero(low - self.coverage < top).tolist() if j in self._vertices]
+        low = dict(zip(joints.tolist(), lowest.tolist()))
+        links = [j for j in joints[lowest - self.coverage[joints] < top].tolist() if j in self._vertices]
         if not links:
             return np.zeros(0, dtype=np.int64)
         R, o = joint_placements(data, links)
@@ -259,6 +259,14 @@ class FloorPoints:
             if h[i] < top and h[i] < low[j] - tol:
                 out.append(idx[i])
         return np.asarray(out, dtype=np.int64)
+
+
+def _per_joint_lowest(joint_ids: np.ndarray, z: np.ndarray) -> NearFloor:
+    """(joints, their lowest z) of points on ``joint_ids`` (M,) with heights ``z`` (M,)."""
+    joints, inv = np.unique(joint_ids, return_inverse=True)
+    lowest = np.full(len(joints), np.inf)
+    np.minimum.at(lowest, inv, z)
+    return NearFloor(np.zeros(0, np.int64), np.zeros(0), joints, lowest)
 
 
 def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float, max_rows: int,

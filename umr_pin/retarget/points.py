@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -40,11 +41,27 @@ from umr_pin.robot.kinematics import (
 from umr_pin.robot.kinematics import stacked_joint_jacobians as joint_jacobians
 
 # The batched kinematics live in ONE place, robot/kinematics.py (re-exported here for the blocks).
-__all__ = ["BoundPoints", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements", "point_kinematics",
+__all__ = ["BoundPoints", "NearFloor", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements", "point_kinematics",
            "skew", "world_point_jacobians"]
 
 #: A whole point set of at least this many points is placed joint by joint (:meth:`BoundPoints._world`).
 WORLD_BY_JOINT = 2048
+
+
+class NearFloor(NamedTuple):
+    """The points of :meth:`BoundPoints.below` at one configuration.
+
+    Attributes:
+        index: (M,) increasing point indices.
+        heights: (M,) their world heights z, metres.
+        joints: (L,) the parent joints read (their bounding spheres reach below the height asked).
+        lowest: (L,) the lowest height of each of those joints' points, metres.
+    """
+
+    index: np.ndarray
+    heights: np.ndarray
+    joints: np.ndarray
+    lowest: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -136,6 +153,9 @@ class BoundPoints:
         order = np.argsort(inv, kind="stable")  # points grouped by parent joint, for _world
         object.__setattr__(self, "_order", order)
         object.__setattr__(self, "_starts", np.searchsorted(inv[order], np.arange(len(uniq) + 1)))
+        object.__setattr__(self, "_grouped_local", np.ascontiguousarray(pos[order]))
+        # whether grouping by joint keeps the index order (points stored joint by joint, in joint order)
+        object.__setattr__(self, "_ordered", bool(np.all(np.diff(order) > 0)))
         # per parent joint, a bounding sphere of its points (centre in the joint frame, radius)
         centre = np.zeros((len(uniq), 3))
         radius = np.zeros(len(uniq))
@@ -201,17 +221,29 @@ class BoundPoints:
         out[self._order] = srt
         return out
 
-    def below(self, data: pin.Data, z: float) -> np.ndarray:
-        """Indices (increasing) of the points that MAY lie below height ``z`` (m), from ``data.oMi``:
-        those of the joints whose bounding sphere reaches below it (a broad phase; every point under
-        ``z`` is in the answer, the points of links far above it are not read)."""
-        if not len(self):
-            return np.zeros(0, dtype=np.int64)
+    def below(self, data: pin.Data, z: float) -> NearFloor:
+        """The points that MAY lie below height ``z`` (m) at the placements in ``data.oMi``, with
+        their heights: those of the joints whose bounding sphere reaches below it (a broad phase;
+        every point under ``z`` is in the answer, the points of links far above it are not read).
+
+        One placement read and one (n_j, 3) @ (3,) product per such joint, on the joint-grouped
+        copy of the local positions (G1's 11,490 floor points, ~6 joints and ~1,950 points near
+        the floor: 0.1 instead of 0.24 ms for the indices, then their heights, then the joints'
+        lowest points).
+        """
         R, o = joint_placements(data, self._uniq)
-        cz = np.einsum("kj,kj->k", R[:, 2, :], self._sphere_centre) + o[:, 2]
-        near = np.flatnonzero(cz - self._sphere_radius < z)
-        return np.sort(np.concatenate([self._order[self._starts[k]:self._starts[k + 1]] for k in near.tolist()]
-                                      or [np.zeros(0, dtype=np.int64)]))
+        cz = np.einsum("kj,kj->k", R[:, 2, :], self._sphere_centre) + o[:, 2] if len(self) else np.zeros(0)
+        near = np.flatnonzero(cz - self._sphere_radius < z).tolist()
+        if not near:
+            return NearFloor(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
+        st, local = self._starts, self._grouped_local
+        h = [local[st[k]:st[k + 1]] @ R[k, 2] + o[k, 2] for k in near]
+        idx = np.concatenate([self._order[st[k]:st[k + 1]] for k in near])
+        z_all = np.concatenate(h)
+        if not self._ordered:  # the joint-grouped order is not the index order: sort
+            srt = np.argsort(idx, kind="stable")
+            idx, z_all = idx[srt], z_all[srt]
+        return NearFloor(idx, z_all, self._uniq[near], np.array([x.min() for x in h]))
 
     def positions(self, data: pin.Data, idx: np.ndarray | None = None) -> np.ndarray:
         """World positions (N, 3), metres, from ``data.oMi`` (run ``pin.forwardKinematics`` first)."""

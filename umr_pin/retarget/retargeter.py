@@ -456,11 +456,11 @@ class Retargeter:
         out = [_first_points(held, NO_SLIP_MAX_POINTS)]
         room = NO_SLIP_MAX_POINTS - len(out[0].index)
         fp = self.floor_points
-        near = fp.below(data, cst.z_floor + NO_SLIP_CONTACT) if room > 0 else np.zeros(0, np.int64)
-        if len(near):
-            near = near[np.isin(fp.joint_ids[near], self.points.joint_ids[anchored])]
-        if len(near):
-            near = near[fp.heights(data, near) < cst.z_floor + NO_SLIP_CONTACT]
+        near = np.zeros(0, np.int64)
+        if room > 0:
+            nf = fp.below(data, cst.z_floor + NO_SLIP_CONTACT)
+            near = nf.index[(nf.heights < cst.z_floor + NO_SLIP_CONTACT)
+                            & np.isin(fp.joint_ids[nf.index], self.points.joint_ids[anchored])]
         if len(near):
             k = max(1, min(c.no_slip_points, room // len(np.unique(fp.joint_ids[near]))))
             out.append(_first_points(NoSlipRows(fp, near, fp.positions(data, near), tol, k, self._spread_memo[1]),
