@@ -459,8 +459,10 @@ class Retargeter:
         near = np.zeros(0, np.int64)
         if room > 0:
             nf = fp.below(data, cst.z_floor + NO_SLIP_CONTACT)
-            near = nf.index[(nf.heights < cst.z_floor + NO_SLIP_CONTACT)
-                            & np.isin(fp.joint_ids[nf.index], self.points.joint_ids[anchored])]
+            near = nf.index[nf.heights < cst.z_floor + NO_SLIP_CONTACT]
+            on = np.zeros(self.model.njoints, dtype=bool)  # the anchored points' links
+            on[links] = True
+            near = near[on[fp.joint_ids[near]]]
         if len(near):
             k = max(1, min(c.no_slip_points, room // len(np.unique(fp.joint_ids[near]))))
             out.append(_first_points(NoSlipRows(fp, near, fp.positions(data, near), tol, k, self._spread_memo[1]),
@@ -589,7 +591,10 @@ class Retargeter:
         Measured and not kept: a QP of the no-slip rows alone followed by the plain projection (the
         projection moved the locked feet again: Talos CMU 131_01 4.5 cm/s instead of 2.7), and a
         soft least-change solve without a QP (it has no such release: the lock lagged the filtered
-        pose by up to 40 cm on simple_humanoid).  ``frame_ids`` (T,) and ``fps`` give each frame's
+        pose by up to 40 cm on simple_humanoid), and a lock with the floor-point rows alone, leaving
+        the collision rows to the projection (3-6 % faster, but the projection then re-solved up to
+        66 frames a clip and moved their feet: CMU planted sliding 2.98 -> 3.40 cm/s over 7 robots,
+        Talos CMU 131_03 1.86 -> 3.02).  ``frame_ids`` (T,) and ``fps`` give each frame's
         dt (and its scene rows).
         """
         pp = self.settings.postprocess
