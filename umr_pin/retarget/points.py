@@ -41,8 +41,8 @@ from umr_pin.robot.kinematics import (
 from umr_pin.robot.kinematics import stacked_joint_jacobians as joint_jacobians
 
 # The batched kinematics live in ONE place, robot/kinematics.py (re-exported here for the blocks).
-__all__ = ["BoundPoints", "NearFloor", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements", "point_kinematics",
-           "skew", "world_point_jacobians"]
+__all__ = ["BoundPoints", "NearFloor", "PointKinematics", "cross_columns", "joint_jacobians", "joint_placements",
+           "point_kinematics", "skew", "world_point_jacobians"]
 
 #: A whole point set of at least this many points is placed joint by joint (:meth:`BoundPoints._world`).
 WORLD_BY_JOINT = 2048

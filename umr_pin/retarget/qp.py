@@ -17,9 +17,10 @@ stops at a cap (:data:`LAMBDA_CAP`) and the step there, the shortest the rows al
 One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
 constraints ran to the iteration limit on this machine, and so did one without a box from the
-previous working-set round's x and multipliers: 12-19 ms per run on average), with the PrimalDualLDLT backend (ProxSuite's
-automatic choice picks PrimalLDLT for 35 variables and 256 rows; on recorded G1 steps PrimalDualLDLT
-took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104 frames/s end to end).  The rows go to the
+previous working-set round's x and multipliers: 12-19 ms per run on average), with the
+PrimalDualLDLT backend (ProxSuite's automatic choice picks PrimalLDLT for 35 variables and 256
+rows; on recorded G1 steps PrimalDualLDLT took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104
+frames/s end to end).  The rows go to the
 solver through a working set (``working_set``, :meth:`StepQP._working_set`): only the rows a
 solve finds violated or active, padded to one of a few fixed sizes (``-inf <= 0 dq <= inf``), each
 size one reused object; without it every solve has ``max_rows`` rows.  The working set carries the
@@ -165,7 +166,7 @@ class StepResult:
 
 
 class _Solver:
-    """One reusable ProxSuite object for a fixed (n, n_in)."""
+    """One reusable ProxSuite object for a fixed (n, n_in), with or without a box on the variables."""
 
     def __init__(self, n: int, n_in: int, settings: QPSettings, stats: dict[str, int], box: bool = True) -> None:
         self.shape = (n, n_in)
