@@ -109,7 +109,10 @@ def test_dry_run_lists_and_writes_nothing(setup):
 def test_leftovers_are_removed_and_a_second_batch_is_locked_out(setup):
     out = setup[2]
     out.mkdir()
-    leftovers = [out / ".c0_tiny.npz.staging.npz", out / ".c1_tiny.npz.ab12cd.npz", out / ".batch_summary.json.x1.json"]
+    # a staging file, an output's and a staging file's atomic-write temporaries (SIGKILL while the
+    # per-clip function wrote its staging file), the summary's
+    leftovers = [out / ".c0_tiny.npz.staging.npz", out / ".c1_tiny.npz.ab12cd.npz",
+                 out / "..c1_tiny.npz.staging.npz.km2chdqe.npz", out / ".batch_summary.json.x1.json"]
     for p in leftovers:
         p.write_bytes(b"partial")
     unrelated = out / ".mine.txt"

@@ -4,7 +4,8 @@
     1. takes an exclusive lock on ``<output_root>/.batch.lock`` (``fcntl.flock``; the kernel drops it when
        the process dies, even by SIGKILL), so two batches never write into one output root;
     2. removes what a killed batch can leave behind: staging files and the temporary files of
-       interrupted atomic writes of this batch's outputs (finished results are never touched);
+       interrupted atomic writes of this batch's outputs and staging files (finished results are
+       never touched);
     3. marks every clip whose result is up to date (:mod:`umr_pin.batch.skip`) as skipped, unless
        ``force``;
     4. runs the others on the executor, recording each outcome in ``batch_summary.json`` as it
@@ -48,7 +49,7 @@ from umr_pin.batch.jobs import (
 )
 from umr_pin.batch.skip import up_to_date
 from umr_pin.batch.summary import SUMMARY_NAME, BatchSummary
-from umr_pin.batch.worker import load_correspondence, resolve_pipeline
+from umr_pin.batch.worker import load_correspondence, resolve_pipeline, staging_path
 from umr_pin.errors import ConfigError, InputError
 
 log = logging.getLogger(__name__)
@@ -220,10 +221,14 @@ def output_root_lock(root: Path) -> Iterator[None]:
 def remove_leftovers(root: Path, jobs: Sequence[ClipJob]) -> list[Path]:
     """Delete staging files and interrupted atomic-write temporaries of ``jobs``' outputs and of the summary.
 
-    Only names this batch itself writes are touched (``.<output name>.*`` and ``.batch_summary.json.*``);
+    Only names this batch itself writes are touched (``.<output name>.*``, the atomic-write
+    temporaries of a staging file ``..<output name>.staging.npz.*`` and ``.batch_summary.json.*``);
     returns the removed paths.
     """
-    patterns = [(Path(job.output_path).parent, f".{Path(job.output_path).name}.*") for job in jobs]
+    patterns = []
+    for job in jobs:
+        out = Path(job.output_path)
+        patterns += [(out.parent, f".{out.name}.*"), (out.parent, f".{staging_path(out).name}.*")]
     patterns.append((root, f".{SUMMARY_NAME}.*"))
     removed = []
     for folder, pattern in patterns:
