@@ -206,7 +206,8 @@ class FloorPoints:
         if kin is not None and kin.points is self.points:
             idx = self.select(kin.positions[:, 2])
             k = kin.take(idx)
-            near, z_near = np.arange(len(self.points)), kin.positions[:, 2]
+            nf = _near_floor(np.arange(len(self.points)), self.points.joint_ids, kin.positions[:, 2])
+            near, z_near = nf.index, nf.heights
         else:
             pin.computeJointJacobians(model, data, q)
             nf = self.points.below(data, self.z_floor + self.band)  # links near the floor only
@@ -216,8 +217,6 @@ class FloorPoints:
         A, z, ids = k.Jp[:, 2, :], k.positions[:, 2], idx
         if self.refine is not None and len(near):
             # a row only where the subsample is more than REFINE_TOL above the exact lowest vertex
-            if kin is not None and kin.points is self.points:
-                nf = _per_joint_lowest(self.points.joint_ids[near], z_near)
             low = self._lowest_vertices(data, nf.joints, nf.lowest, tol=REFINE_TOL)
             if len(low):
                 kv = self.refine.evaluate(model, data, idx=low, update=False)
@@ -261,12 +260,12 @@ class FloorPoints:
         return np.asarray(out, dtype=np.int64)
 
 
-def _per_joint_lowest(joint_ids: np.ndarray, z: np.ndarray) -> NearFloor:
-    """(joints, their lowest z) of points on ``joint_ids`` (M,) with heights ``z`` (M,)."""
+def _near_floor(index: np.ndarray, joint_ids: np.ndarray, z: np.ndarray) -> NearFloor:
+    """The :class:`NearFloor` of the points ``index`` (M,) on ``joint_ids`` (M,) at heights ``z`` (M,)."""
     joints, inv = np.unique(joint_ids, return_inverse=True)
     lowest = np.full(len(joints), np.inf)
     np.minimum.at(lowest, inv, z)
-    return NearFloor(np.zeros(0, np.int64), np.zeros(0), joints, lowest)
+    return NearFloor(index, z, joints, lowest)
 
 
 def _distance_rows(model: pin.Model, data: pin.Data, D: Distances, margin: float, max_rows: int,
