@@ -28,11 +28,12 @@ Self-contact, over selected pairs (a, b) on different, non-adjacent segments
       weights falling linearly with the distance rank from 1 (closest) to ``self_rank_min``;
     * union, a duplicate keeps the larger weight.
 
-The distance matrix of the K points (K ~ 456) is computed once per frame with BLAS and read at the
-allowed entries only (~80k of ~200k on G1), which are listed once, grouped by segment pair, so the
-per-segment-pair minima are one ``reduceat`` (0.7 ms per frame on G1, was 1.4 ms with masked
-block minima over the whole matrix).  Whether a pair
-is one- or two-sided is decided by :class:`~umr_pin.retarget.self_contact.SelfContactPairs`.
+The squared-distance matrix of the K points (K ~ 456) is one float32 BLAS product per frame, read
+at the allowed entries only (~80k of ~200k on G1), which are listed once, grouped by segment pair,
+so the per-segment-pair minima are one ``reduceat`` (0.55 ms per frame on G1; 0.74 ms with the
+matrix formed in four passes, 1.4 ms with masked block minima over the whole matrix; a 2-D
+``reduceat`` over the sorted matrix instead of the gather: 1.0 ms).  Whether a pair is one- or
+two-sided is decided by :class:`~umr_pin.retarget.self_contact.SelfContactPairs`.
 """
 
 from __future__ import annotations
@@ -163,18 +164,20 @@ class SelfContactMapper:
             return self.empty()
         st = self.settings
         P = np.asarray(points, dtype=float)
-        # float32 squared distances (half the memory traffic; 1e-7 relative is far below contact
-        # scales), read at the allowed entries only
-        P32 = P.astype(np.float32)
-        sq = np.einsum("ij,ij->i", P32, P32)
-        D2 = P32 @ P32.T
-        D2 *= -2.0
-        D2 += sq[:, None]
-        D2 += sq[None, :]
-        d2_all = np.maximum(D2.ravel()[self._flat], 0.0)
+        # float32 squared distances (half the memory traffic), centred (|p|^2 ~ 1 m^2, so the float32
+        # rounding of d^2 is ~1e-7 m^2), as ONE product [p, |p|^2, 1] [-2p, 1, |p|^2]^T (the scaling
+        # and the two broadcast additions were three more passes over the K x K matrix); read at
+        # the allowed entries only
+        C = (P - P.mean(axis=0)).astype(np.float32)
+        lhs = np.ones((self.k, 5), np.float32)
+        rhs = np.ones((self.k, 5), np.float32)
+        lhs[:, :3] = C
+        rhs[:, :3] = -2.0 * C
+        lhs[:, 3] = rhs[:, 4] = np.einsum("ij,ij->i", C, C)
+        d2_all = (lhs @ rhs.T).ravel()[self._flat]  # may round below 0 for (near) coincident points
         # global threshold top-k
         hit = np.flatnonzero(d2_all <= st.tau * st.tau)
-        ia, ib, d2 = self._rows[hit], self._cols[hit], d2_all[hit]
+        ia, ib, d2 = self._rows[hit], self._cols[hit], np.maximum(d2_all[hit], 0.0)
         if len(d2) > st.self_topk:
             # the k closest (argpartition, O(n)); ties at the k-th distance resolved by index order
             kth = np.partition(d2, st.self_topk - 1)[st.self_topk - 1]
@@ -183,12 +186,12 @@ class SelfContactMapper:
             ia, ib, d2 = ia[keep], ib[keep], d2[keep]
         w = np.ones(len(ia))
         # closest pair of every allowed segment pair: group minima, then each group's first entry
-        # attaining it
+        # attaining it (the first such entry at or after the group's start)
         cd = np.minimum.reduceat(d2_all, self._group_starts)
         at_min = np.flatnonzero(d2_all == np.repeat(cd, self._group_sizes))
-        group = np.searchsorted(self._group_starts, at_min, side="right") - 1
-        first = at_min[np.r_[True, group[1:] != group[:-1]]]
+        first = at_min[np.searchsorted(at_min, self._group_starts)]
         ca, cb = self._rows[first], self._cols[first]
+        cd = np.maximum(cd, 0.0)
         rank = np.empty(len(cd))
         rank[np.argsort(cd, kind="stable")] = np.arange(len(cd))
         cw = 1.0 - (1.0 - st.self_rank_min) * rank / max(len(cd) - 1, 1)
@@ -202,7 +205,7 @@ class SelfContactMapper:
         sel = srt[first]
         a_orig, b_orig = A_[sel], B_[sel]
         diff = P[a_orig] - P[b_orig]
-        d = np.linalg.norm(diff, axis=1)
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         dirs = diff / np.maximum(d, 1e-12)[:, None]
         dirs[d < 1e-12] = 0.0
         return SelfContactMap(np.stack([a_orig, b_orig], axis=1), d, W[sel], dirs)
