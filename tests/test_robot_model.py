@@ -13,7 +13,7 @@ import pytest
 
 from umr_pin.errors import ConfigError, InputError, RobotNotFoundError
 from umr_pin.robot import RobotModel, list_ids, resolve
-from umr_pin.robot.kinematics import normals_and_jacobians, points_and_jacobians
+from umr_pin.robot.kinematics import cross, normals_and_jacobians, points_and_jacobians
 
 REGISTRY = list_ids()
 
@@ -105,6 +105,13 @@ def test_point_and_normal_jacobians_match_frames_and_finite_differences(g1, fd_j
 
 def _g1_urdf() -> Path:
     return resolve("g1").description
+
+
+def test_cross_is_numpys_row_wise_cross_product(rng):
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    np.testing.assert_array_equal(cross(a, b), np.cross(a, b))
+    np.testing.assert_array_equal(cross(a, b[0]), np.cross(a, b[0]))  # broadcast
+    np.testing.assert_array_equal(cross(a[:0], b[:0]), np.zeros((0, 3)))
 
 
 def test_g1_loads_from_mjcf_written_by_mujoco(tmp_path, g1):

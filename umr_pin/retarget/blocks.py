@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from umr_pin.errors import InputError
-from umr_pin.retarget.points import BoundPoints, PointKinematics, skew
+from umr_pin.retarget.points import BoundPoints, PointKinematics
 
 
 class ResidualBlock(Protocol):
@@ -137,6 +137,8 @@ class LinkPairRows:
         slot, slot2: (m,) int, rows of ``G`` of the two joints of each row.
         G: (U, 6, nv) joint Jacobians (as :class:`LinkRows`).
         coefficients: a function returning ``(A, B)``, each (m, 6), called on the first read.
+        nonzero: the rows whose coefficients may be nonzero (``None``: any row); the others are
+            zero rows (inactive one-sided pairs), which :class:`NormalEquations` skips.
     """
 
     r: np.ndarray
@@ -144,6 +146,7 @@ class LinkPairRows:
     slot2: np.ndarray
     G: np.ndarray = field(repr=False)
     coefficients: Callable[[], tuple[np.ndarray, np.ndarray]] = field(repr=False, compare=False)
+    nonzero: np.ndarray | None = None
 
     @cached_property
     def AB(self) -> tuple[np.ndarray, np.ndarray]:
@@ -162,15 +165,21 @@ def point_link_rows(kin: PointKinematics, residual: np.ndarray, sqrt_w: np.ndarr
     """:class:`LinkRows` of points ``kin`` (K of them): rows ``axes`` of each point's position
     (``kind="position"``) or normal (``"normal"``) Jacobian, scaled by ``sqrt_w`` (K,); ``residual``
     (K, len(axes)) already scaled.  Row order: point-major (point i owns rows i*len(axes)...)."""
+    axes = tuple(axes)
     a = len(axes)
 
     def coefficients() -> np.ndarray:
+        # row of axis x: s [e_x^T, -(e_x^T [v]x)], and -[v]x has rows (0, v_z, -v_y), (-v_z, 0, v_x),
+        # (v_y, -v_x, 0): written column by column (a third of the time of forming skew(v))
         vec = kin.offsets if kind == "position" else kin.normals
+        sv = vec * sqrt_w[:, None]
         A = np.zeros((len(vec), a, 6))
-        if kind == "position":
-            A[:, np.arange(a), list(axes)] = 1.0
-        A[:, :, 3:] = -skew(vec)[:, list(axes), :]
-        A *= sqrt_w[:, None, None]
+        for row, x in enumerate(axes):
+            i, j = (x + 1) % 3, (x + 2) % 3
+            A[:, row, 3 + i] = sv[:, j]
+            A[:, row, 3 + j] = -sv[:, i]
+            if kind == "position":
+                A[:, row, x] = sqrt_w
         return A.reshape(-1, 6)
 
     return LinkRows(np.asarray(residual, dtype=float).reshape(-1), np.repeat(kin.slot, a), kin.link_jacobians,
@@ -246,8 +255,11 @@ class NormalEquations:
             G = group[0].G
             for g in group:
                 if isinstance(g, LinkPairRows) and len(g.r):  # dense, over the rows that are not zero
-                    A, B = g.AB
-                    act = np.flatnonzero(A.any(axis=1) | B.any(axis=1))
+                    if g.nonzero is None:
+                        A, B = g.AB
+                        act = np.flatnonzero(A.any(axis=1) | B.any(axis=1))
+                    else:
+                        act = g.nonzero
                     J = g.jacobian(act)
                     JtJ += J.T @ J
                     Jtr += J.T @ g.r[act]

@@ -24,6 +24,7 @@ import pinocchio as pin
 from umr_pin.errors import InputError
 from umr_pin.retarget.blocks import LinkPairRows, check_array, check_index, check_weights, point_rows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
+from umr_pin.robot.kinematics import cross
 
 #: Reference cost of a self-contact pair row.
 SELF_CONTACT_COST = 500.0
@@ -99,13 +100,17 @@ class SelfContactPairs:
             u[coincident] = fallback
         s = np.sqrt(self._w) * self.active(d)
         su = s[:, None] * u
+        act = np.flatnonzero(s)  # the inactive one-sided pairs have zero rows
 
         def coefficients() -> tuple[np.ndarray, np.ndarray]:
-            off = k.offsets
-            return (np.concatenate([su, np.cross(off[ia], su)], axis=1),
-                    -np.concatenate([su, np.cross(off[ib], su)], axis=1))
+            A, B = np.zeros((len(s), 6)), np.zeros((len(s), 6))
+            off, sa = k.offsets, su[act]
+            A[act, :3], A[act, 3:] = sa, cross(off[ia[act]], sa)
+            B[act, :3], B[act, 3:] = -sa, -cross(off[ib[act]], sa)
+            return A, B
 
-        return LinkPairRows(s * (d - self.source_distances), k.slot[ia], k.slot[ib], k.link_jacobians, coefficients)
+        return LinkPairRows(s * (d - self.source_distances), k.slot[ia], k.slot[ib], k.link_jacobians, coefficients,
+                            act)
 
     def residual(self, model: pin.Model, data: pin.Data, q: np.ndarray,
                  kin: PointKinematics | None = None) -> tuple[np.ndarray, np.ndarray]:

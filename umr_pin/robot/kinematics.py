@@ -29,6 +29,18 @@ def skew(a: np.ndarray) -> np.ndarray:
     return S
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise ``a x b`` of (..., 3) arrays (broadcast): ``np.cross`` without its axis handling,
+    8 vs 21 us for 392 rows (the self-contact rows of a G1 frame)."""
+    c = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b)))
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    np.subtract(a1 * b2, a2 * b1, out=c[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=c[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=c[..., 2])
+    return c
+
+
 def cross_columns(a: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``[a]x B`` for a batch: a (N, 3), B (N, 3, k) -> (N, 3, k) (each column of B crossed by a)."""
     return skew(a) @ B
