@@ -285,3 +285,9 @@ def test_contact_lock_holds_a_creeping_foot_and_keeps_the_hard_rows(scene, seque
     # a still pose is inside every band: nothing is re-solved
     still, mask = rt.lock_contacts(np.tile(res.qpos[5], (n, 1)), held, np.arange(n), fps)
     assert not mask.any() and np.array_equal(still, np.tile(res.qpos[5], (n, 1)))
+    # a frame out of its band by up to one more half-width is kept (LOCK_SLACK_BANDS), beyond is re-solved
+    for creep, resolved in ((1.8 * tol, False), (2.2 * tol, True)):
+        Qc = np.tile(res.qpos[5], (n, 1))
+        Qc[:, 0] += creep * np.arange(n)
+        _, mask = rt.lock_contacts(Qc, held, np.arange(n), fps)
+        assert (mask[1:] == resolved).all() and not mask[0]

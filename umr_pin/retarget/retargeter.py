@@ -120,8 +120,16 @@ NO_SLIP_CONTACT = 0.01
 NO_SLIP_MAX_POINTS = 16
 
 
-#: The contact lock keeps a filtered frame whose held points leave their band by at most this (m).
+#: The contact lock keeps a filtered frame whose held points leave their band (half-width h =
+#: lock_speed x dt) by at most max(LOCK_SLACK, LOCK_SLACK_BANDS x h) metres.  The pass itself ends a
+#: frame with its held points up to ``solver.hold_tol`` = 1 mm out of their band (linearised rows),
+#: so an exact test (1e-5 m alone) re-solved 137 of the G1 demo's 240 held frames of the UNFILTERED
+#: pass and 173 of the filtered one; one more half-width (0.33 mm at 30 fps): 140, the same planted
+#: sliding, contacts, floor and self-penetration over 4 robots x 3 clips (demo 0.69, CMU 2.70 vs
+#: 2.72 cm/s); 0.5 mm: demo 0.72, 1 mm: 0.81.  In half-widths, so the creep it allows per second
+#: does not grow with the frame rate.
 LOCK_SLACK = 1e-5
+LOCK_SLACK_BANDS = 1.0
 #: Cost (1/m^2, against the keep cost of 1/rad^2) of the held points' heights in the contact lock.
 LOCK_HEIGHT_COST = 1e4
 
@@ -577,8 +585,9 @@ class Retargeter:
         t >= 1 whose pass held points ``held[t]`` (indices into the selected points, see
         :class:`PassResult`) gets the same :class:`NoSlipRows` as in the pass (those points and
         their links' floor-touching hull corners), now around their positions at the FINAL frame
-        t - 1, with the half-width ``postprocess.lock_speed`` x dt.  Frames already inside the band
-        are kept; the others are re-solved as the minimum-change projection
+        t - 1, with the half-width ``postprocess.lock_speed`` x dt.  Frames inside the band, or out
+        of it by at most one more half-width (:data:`LOCK_SLACK_BANDS`), are kept; the others are
+        re-solved as the minimum-change projection
 
             min ||q (-) q_filtered||^2_W + c sum_i (z_i(q) - z_i(q_filtered))^2
 
@@ -610,7 +619,7 @@ class Retargeter:
             pin.forwardKinematics(self.model, data_prev, out[t - 1])
             rows = self._no_slip(data_prev, idx, self.points.positions(data_prev, idx), tol)
             pin.forwardKinematics(self.model, data, out[t])
-            if max(r.violation(data) for r in rows) <= LOCK_SLACK:
+            if max(r.violation(data) for r in rows) <= max(LOCK_SLACK, LOCK_SLACK_BANDS * tol):
                 continue
             mask[t] = True
             keep = [VelocitySmoothness(out[t].copy(), self.dof_w, 1.0)]
