@@ -124,10 +124,10 @@ NO_SLIP_MAX_POINTS = 16
 #: lock_speed x dt) by at most max(LOCK_SLACK, LOCK_SLACK_BANDS x h) metres.  The pass itself ends a
 #: frame with its held points up to ``solver.hold_tol`` = 1 mm out of their band (linearised rows),
 #: so an exact test (1e-5 m alone) re-solved 137 of the G1 demo's 240 held frames of the UNFILTERED
-#: pass and 173 of the filtered one; one more half-width (0.33 mm at 30 fps): 140, the same planted
-#: sliding, contacts, floor and self-penetration over 4 robots x 3 clips (demo 0.69, CMU 2.70 vs
-#: 2.72 cm/s); 0.5 mm: demo 0.72, 1 mm: 0.81.  In half-widths, so the creep it allows per second
-#: does not grow with the frame rate.
+#: pass and 173 of the filtered one; one more half-width (0.33 mm at 30 fps): 137, the same planted
+#: sliding, contacts, floor and self-penetration over 7 robots x 3 clips (demo 0.84 vs 0.83, CMU
+#: 2.97 vs 2.98 cm/s); a fixed 0.5 mm: demo 0.72 instead of 0.69 on 4 of them, 1 mm: 0.81.  In
+#: half-widths, so the creep it allows per second does not grow with the frame rate.
 LOCK_SLACK = 1e-5
 LOCK_SLACK_BANDS = 1.0
 #: Cost (1/m^2, against the keep cost of 1/rad^2) of the held points' heights in the contact lock.
