@@ -134,6 +134,10 @@ def test_anchor_tracker_keeps_targets_while_anchored():
     # 7 re-enters: a fresh anchor at the current point
     a2 = tr.update([7], np.array([[6.0, 6.0, 1.0]]))
     np.testing.assert_allclose(a2, [[6.0, 6.0, 0.01]])
+    # with target heights: the target, but never above the point's current height nor below the floor
+    a3 = tr.update([1, 2, 4], np.array([[0.0, 0.0, 0.02], [0.0, 0.0, 0.08], [0.0, 0.0, 0.005]]),
+                   heights=np.array([0.04, 0.04, 0.04]))
+    np.testing.assert_allclose(a3[:, 2], [0.02, 0.04, 0.01])
     tr.reset()
     assert tr.anchors == {}
 
@@ -170,7 +174,8 @@ def test_anchor_tracker_matches_the_per_point_rule_on_random_sets(rng):
         want = np.empty((len(active), 3))
         for k, i in enumerate(active.tolist()):
             if i not in anchors or np.linalg.norm(src[k, :2] - sources[i]) > 0.05:
-                anchors[i] = np.array([*cur[k, :2], 0.02 if heights is None else heights[k]])
+                z = 0.02 if heights is None else max(0.02, min(heights[k], cur[k, 2]))
+                anchors[i] = np.array([*cur[k, :2], z])
                 sources[i] = src[k, :2]
             want[k] = anchors[i]
         np.testing.assert_array_equal(tr.update(active[::-1], cur[::-1], src[::-1],

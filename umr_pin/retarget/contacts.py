@@ -14,11 +14,12 @@ Anchors (no-slip), at most ``max_ground``, lowest h_rel first, positions kept by
 
 with v_i the horizontal speed of the scaled source point (m/s, from the previous solved frame; not
 tested on a pass's first frame).  An anchor holds the point at its horizontal position and at its
-target height h_tgt,i when it entered (z_f for the snapped points).  The reference anchors every
-point whose target snapped to the floor (``anchor_height < 0``, ``anchor_speed = inf``).  Why the change: BVH-driven bodies stand a few
-cm above the floor (cmu_131_01: the median frame's lowest point is 3.6 cm up), so no point ever
-snapped and nothing held the stance feet; and a swing foot that skims the floor (the built-in demo)
-was anchored while it moved at 1.4 m/s.
+target height h_tgt,i when it entered (z_f for the snapped points), never above the robot point's
+own height then (:class:`~umr_pin.retarget.ground.AnchorTracker`).  The reference anchors every
+point whose target snapped to the floor (``anchor_height < 0``, ``anchor_speed = inf``).  Why the
+change: BVH-driven bodies stand a few cm above the floor (cmu_131_01: the median frame's lowest
+point is 3.6 cm up), so no point ever snapped and nothing held the stance feet; and a swing foot
+that skims the floor (the built-in demo) was anchored while it moved at 1.4 m/s.
 
 Self-contact, over selected pairs (a, b) on different, non-adjacent segments
 (:data:`~umr_pin.sources.segments.ADJACENT`), with source distances d_ab:

@@ -169,8 +169,13 @@ class AnchorTracker:
     """No-slip anchor targets over one pass (forward or backward): create a new tracker per pass.
 
     When point i enters the anchored set its anchor becomes the robot's current position of that
-    point (at the warm-start pose of the frame) with z set to its target height (``z_floor`` when no
-    heights are given, the reference); it stays fixed while i
+    point (at the warm-start pose of the frame) with z set to its target height, but never above the
+    point's current height nor below the floor: ``z = max(z_floor, min(h_i, z_current))``
+    (``z_floor`` when no heights are given, the reference).  An anchor holds a planted foot; lifting
+    it to a source that hovers (BVH feet stand 2-4 cm up) made the robot's foot bob: Talos, CMU
+    131_01, the foot's points 20-40 mm under their hover targets, lifted 20-25 mm while anchored
+    and dropped when the anchors ended (source contacts kept: 94.9 %, now 98.3; planted sliding
+    over 7 robots x 2 CMU clips 2.97 -> 2.70 cm/s).  It stays fixed while i
     remains anchored and is forgotten when i leaves (the reference's rule).  With ``drift`` and the
     source targets given, an anchor is also renewed (at the robot's current position) once the
     source point has moved more than ``drift`` metres horizontally from where it was when the anchor
@@ -202,14 +207,19 @@ class AnchorTracker:
 
         ``current`` (K, 3) is the robot position of those points at the warm start (used only for
         points entering the set or renewed); ``source`` (K, 3) their source targets (for ``drift``);
-        ``heights`` (K,) the anchor z of points entering the set (default ``z_floor``).
+        ``heights`` (K,) the target heights of points entering the set, their anchor z clipped to
+        ``[z_floor, current z]`` (default ``z_floor``).
         """
         active = np.asarray(active, dtype=np.int64).reshape(-1)
         current = np.asarray(current, dtype=float).reshape(len(active), 3)
         src = (np.full((len(active), 2), np.nan) if source is None
                else np.asarray(source, dtype=float).reshape(len(active), 3)[:, :2])
         anchor, src_set = current.copy(), src.copy()
-        anchor[:, 2] = self.z_floor if heights is None else np.asarray(heights, dtype=float).reshape(-1)
+        if heights is None:
+            anchor[:, 2] = self.z_floor
+        else:
+            h = np.asarray(heights, dtype=float).reshape(-1)
+            anchor[:, 2] = np.maximum(self.z_floor, np.minimum(h, current[:, 2]))
         if len(self._index):  # points anchored before keep their anchor unless renewed
             at = np.minimum(np.searchsorted(self._index, active), len(self._index) - 1)
             old = np.flatnonzero(self._index[at] == active)
