@@ -174,8 +174,8 @@ class AnchorTracker:
     (``z_floor`` when no heights are given, the reference).  An anchor holds a planted foot; lifting
     it to a source that hovers (BVH feet stand 2-4 cm up) made the robot's foot bob: Talos, CMU
     131_01, the foot's points 20-40 mm under their hover targets, lifted 20-25 mm while anchored
-    and dropped when the anchors ended (source contacts kept: 94.9 %, now 98.3; planted sliding
-    over 7 robots x 2 CMU clips 2.97 -> 2.70 cm/s).  It stays fixed while i
+    and dropped when the anchors ended (source contacts kept: 94.9 %, now 97.9; planted sliding
+    over 7 robots x 2 CMU clips 2.97 -> 2.75 cm/s).  It stays fixed while i
     remains anchored and is forgotten when i leaves (the reference's rule).  With ``drift`` and the
     source targets given, an anchor is also renewed (at the robot's current position) once the
     source point has moved more than ``drift`` metres horizontally from where it was when the anchor
