@@ -1,4 +1,5 @@
-"""Trajectory filter: known answers, smoothing, endpoints, constants, tangent-space rotation smoothing."""
+"""Trajectory filter: known answers, smoothing, endpoints, constants, tangent-space rotation smoothing,
+point rows (dense known answer, Pinocchio points, windows)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from umr_pin.errors import InputError
+from umr_pin.retarget import filter as filter_module
 from umr_pin.retarget.filter import (
     FilterSettings,
+    FrameRows,
     filter_trajectory,
     smooth_columns,
     smooth_rotations,
@@ -112,3 +115,146 @@ def test_filter_trajectory_on_g1(g1, rng):
     assert np.abs(np.diff(out[:, 0], 2)).mean() < np.abs(np.diff(traj[:, 0], 2)).mean()
     with pytest.raises(InputError, match="qpos"):
         filter_trajectory(g1, traj[:, :10])
+
+
+def _noisy_g1(g1, rng, T, swing=0.1, jitter=1.0):
+    traj = np.tile(pin.neutral(g1), (T, 1))
+    traj[:, 7:] = swing * np.sin(np.linspace(0, 2, T))[:, None] + rng.normal(scale=0.01 * jitter, size=(T, g1.nq - 7))
+    traj[:, :3] += rng.normal(scale=0.005 * jitter, size=(T, 3))
+    traj[:, 3:7] = Rotation.from_rotvec(rng.normal(scale=0.02 * jitter, size=(T, 3))).as_quat()
+    return traj
+
+
+def _wide(g1):
+    from umr_pin.retarget.constraints import JointLimits
+
+    return JointLimits(np.full(g1.nq, -np.inf), np.full(g1.nq, np.inf))
+
+
+def test_point_rows_match_the_dense_objective(g1, rng):
+    """Rows without root-translation columns: the answer of the dense normal equations in the
+    filter's coordinates (joint values, body-frame rotation delta), endpoints fixed."""
+    T, nv = 9, g1.nv
+    s = FilterSettings()
+    traj = _noisy_g1(g1, rng, T)
+    jv = np.arange(6, nv)
+    zero = rng.choice(jv, size=10, replace=False)  # columns no row reads: filtered alone
+    rows = []
+    for t in (1, 3, 4, 7, 8):
+        A, B = rng.normal(size=(4, nv)), rng.normal(size=(4, nv))
+        A[:, :3] = B[:, :3] = 0.0
+        A[:, zero] = B[:, zero] = 0.0
+        rows.append(FrameRows(t, rng.normal(size=4), 3.0 * A, None if t == 3 else 3.0 * B))
+    out = filter_trajectory(g1, traj, s, _wide(g1), rows=rows)
+    # dense: unknowns z (T, 3 + nj) over the rotation delta and the joints, frames 1..T-2 free
+    m = 3 + len(jv)
+    _, c = filter_module._rotation_coordinates(traj[:, 3:7])
+    X = np.hstack([c, traj[:, 7:]])
+    Q = filter_module._difference_gram(T, s).toarray()
+    free = np.arange(1, T - 1)
+    n = len(free) * m
+    H = np.kron(np.eye(len(free)) + Q[np.ix_(free, free)], np.eye(m))
+    g = (Q @ X)[free].reshape(-1)
+    cols = np.r_[3:6, jv]
+    for fr in rows:
+        Jr = np.zeros((len(fr.r), n))
+        k = fr.t - 1
+        if 0 <= k < len(free):
+            Jr[:, k * m:(k + 1) * m] += fr.A[:, cols]
+        if fr.B is not None and 0 <= k - 1 < len(free):
+            Jr[:, (k - 1) * m:k * m] -= fr.B[:, cols]
+        H += Jr.T @ Jr
+        g += Jr.T @ fr.r
+    z = np.linalg.solve(H, -g).reshape(len(free), m)
+    np.testing.assert_allclose(out[free, 7:] - traj[free, 7:], z[:, 3:], atol=1e-9)
+    delta = (Rotation.from_quat(traj[:, 3:7]).inv() * Rotation.from_quat(out[:, 3:7])).as_rotvec()
+    np.testing.assert_allclose(delta[free], z[:, :3], atol=1e-9)
+    # the translation has no row: filtered alone; the endpoints are the raw ones
+    np.testing.assert_allclose(out[:, :3], smooth_columns(traj[:, :3], s), atol=1e-12)
+    np.testing.assert_allclose(out[[0, -1]], traj[[0, -1]], atol=1e-12)
+    # no rows: the column filter, bit for bit
+    np.testing.assert_array_equal(filter_trajectory(g1, traj, s, _wide(g1), rows=[]),
+                                  filter_trajectory(g1, traj, s, _wide(g1)))
+    with pytest.raises(InputError, match="FrameRows at t=9"):
+        filter_trajectory(g1, traj, rows=[FrameRows(9, np.zeros(1), np.zeros((1, nv)))])
+    with pytest.raises(InputError, match="FrameRows at t=0"):
+        filter_trajectory(g1, traj, rows=[FrameRows(0, np.zeros(1), np.zeros((1, nv)), np.zeros((1, nv)))])
+
+
+def _foot_point(g1, data, q):
+    j = g1.getJointId("left_ankle_roll_joint")
+    pin.forwardKinematics(g1, data, q)
+    pin.computeJointJacobians(g1, data, q)
+    local = np.array([0.05, 0.02, -0.03])
+    M = data.oMi[j]
+    p = M.act(local)
+    J6 = pin.getJointJacobian(g1, data, j, pin.LOCAL_WORLD_ALIGNED)
+    J = J6[:3] - pin.skew(p - M.translation) @ J6[3:]
+    return p, J
+
+
+def test_point_rows_hold_a_robot_point_with_pinocchio_kinematics(g1, rng):
+    """Rows built from Pinocchio's point Jacobian (root translation, rotation and joints all read):
+    a point pinned to a target ends at it, a point held from frame to frame stops stepping."""
+    T = 25
+    traj = _noisy_g1(g1, rng, T)
+    data = g1.createData()
+    P, J = zip(*(_foot_point(g1, data, q) for q in traj))
+    target = np.array(P) + rng.normal(scale=0.005, size=(T, 3))  # a few millimetres away
+    w = 1e3  # sqrt of the cost
+    pinned = [FrameRows(t, w * (P[t] - target[t]), w * J[t]) for t in range(T)]
+    out = filter_trajectory(g1, traj, rows=pinned, limits=_wide(g1))
+    before = np.linalg.norm(np.array(P) - target, axis=1)[1:-1]
+    after = np.linalg.norm(np.array([_foot_point(g1, data, q)[0] for q in out]) - target, axis=1)[1:-1]
+    assert before.mean() > 5e-3 and after.max() < 2e-4
+    traj = _noisy_g1(g1, rng, T, swing=0.0, jitter=0.2)  # a jittering stance: held, the foot moves by mm
+    P, J = zip(*(_foot_point(g1, data, q) for q in traj))
+    held = [FrameRows(t, w * (P[t] - P[t - 1]), w * J[t], w * J[t - 1]) for t in range(1, T)]
+    plain, hold = filter_trajectory(g1, traj, limits=_wide(g1)), filter_trajectory(g1, traj, rows=held, limits=_wide(g1))
+    step = lambda Q: np.linalg.norm(np.diff([_foot_point(g1, data, q)[0] for q in Q], axis=0), axis=1)
+    # the ends are fixed: the least sum of squared steps spreads the net displacement evenly
+    even = np.linalg.norm(P[-1] - P[0]) / (T - 1)
+    assert step(plain).mean() > 2e-3 and np.abs(step(hold) - even).max() < 0.1 * even
+
+
+def test_point_rows_in_windows_match_one_solve(g1, rng, monkeypatch):
+    """Long clips are solved in overlapping windows: the same answer as one solve when a chain of
+    held rows is shorter than the overlap."""
+    T, nv = 160, g1.nv
+    traj = _noisy_g1(g1, rng, T)
+    rows = []
+    for start in range(3, T - 20, 30):  # stances of 15 frames
+        for t in range(start, start + 15):
+            A = np.zeros((2, nv))
+            A[:, rng.choice(nv, size=8, replace=False)] = rng.normal(size=(2, 8))
+            rows.append(FrameRows(t, 30.0 * rng.normal(size=2), 300.0 * A, 300.0 * A))
+    whole = filter_trajectory(g1, traj, rows=rows)
+    monkeypatch.setattr(filter_module, "COUPLED_WINDOW", 40)
+    monkeypatch.setattr(filter_module, "COUPLED_OVERLAP", 30)
+    windows = filter_trajectory(g1, traj, rows=rows)
+    assert np.abs(whole - traj).max() > 1e-2  # the rows move the trajectory
+    np.testing.assert_allclose(windows, whole, atol=1e-7)
+
+
+def test_point_rows_respect_joint_limits_without_moving_the_points(g1, rng):
+    """A joint the rows would push past its limit is held at the bound and the other joints absorb
+    the rest: the pinned point still reaches its targets (clipping afterwards would move it)."""
+    from umr_pin.retarget.constraints import JointLimits
+
+    T = 25
+    traj = _noisy_g1(g1, rng, T, swing=0.0, jitter=0.2)
+    data = g1.createData()
+    P, J = zip(*(_foot_point(g1, data, q) for q in traj))
+    target = np.array(P) + rng.normal(scale=0.005, size=(T, 3))
+    pinned = [FrameRows(t, 1e3 * (P[t] - target[t]), 1e3 * J[t]) for t in range(T)]
+    free = filter_trajectory(g1, traj, rows=pinned, limits=_wide(g1))
+    # the left knee's range is narrower than its raw values: the free answer leaves it
+    knee = g1.joints[g1.getJointId("left_knee_joint")].idx_q
+    lo, hi = np.full(g1.nq, -np.inf), np.full(g1.nq, np.inf)
+    lo[knee], hi[knee] = np.percentile(traj[:, knee], [30, 70])
+    tight = JointLimits(lo, hi)
+    assert ((free[:, knee] < lo[knee] - 1e-4) | (free[:, knee] > hi[knee] + 1e-4)).sum() >= 3
+    out = filter_trajectory(g1, traj, rows=pinned, limits=tight)
+    assert lo[knee] <= out[:, knee].min() and out[:, knee].max() <= hi[knee]
+    miss = lambda Q: np.linalg.norm(np.array([_foot_point(g1, data, q)[0] for q in Q]) - target, axis=1)[1:-1].max()
+    assert miss(out) < 2e-4 and miss(tight.clamp(g1, free)) > 5 * miss(out)

@@ -253,6 +253,54 @@ def test_held_sets_in_time_order_take_the_backward_set_of_the_frame_before():
     assert [g.tolist() for g in got] == [[], [7], [1, 2], [9], []]
 
 
+def test_filter_rows_keep_a_held_foot_still_and_the_floor_points_at_their_height(sequential):
+    """The root creeps 2 mm a frame out and back (both ends at the same pose): the column filter
+    moves a held foot with it, the filter with :meth:`Retargeter.filter_rows` keeps it still; the
+    kept rows start with the near-floor points' heights (their Jacobian's z row, checked by differences)."""
+    from umr_pin.retarget.filter import filter_trajectory
+
+    rt, res = sequential
+    model, data = rt.model, rt.model.createData()
+    n = 13
+    Q = np.tile(res.qpos[5], (n, 1))
+    Q[:, 0] += 0.002 * np.minimum(np.arange(n), n - 1 - np.arange(n))
+    pin.forwardKinematics(model, data, Q[0])
+    Q[:, 2] += rt.settings.constraints.z_floor + 0.002 - rt.floor_points.heights(data).min()  # on the floor
+    pin.forwardKinematics(model, data, Q[0])
+    z = rt.points.positions(data)[:, 2]
+    idx = np.flatnonzero(rt.points.joint_ids == rt.points.joint_ids[int(np.argmin(z))])
+    held = [np.zeros(0, np.int64)] + [idx] * (n - 1)
+    rows = rt.filter_rows(Q, held)
+    assert {r.t for r in rows if r.B is not None} == set(range(1, n))
+    steps = []
+    for out in (filter_trajectory(model, Q, rt.settings.filter, rt.limits),
+                filter_trajectory(model, Q, rt.settings.filter, rt.limits, rows=rows)):
+        P = []
+        for q in out:
+            pin.forwardKinematics(model, data, q)
+            P.append(rt.points.positions(data, idx))
+        steps.append(np.linalg.norm(np.diff(np.array(P)[:, :, :2], axis=0), axis=2).max())
+    assert steps[0] > 1e-3 and steps[1] < 0.1 * steps[0]
+    # a height row: sqrt(c_k) times the z row of a floor point's Jacobian, zero at the pass's pose
+    fr = next(r for r in rows if r.B is None)
+    t = fr.t
+    sv = np.sqrt(rt.settings.postprocess.filter_keep_cost)
+    pin.forwardKinematics(model, data, Q[t])
+    base = rt.floor_points.heights(data)
+    hits = np.flatnonzero(base < rt.settings.constraints.z_floor + rt.settings.postprocess.filter_keep_band)
+    if len(hits) > 64:  # the 64 lowest, in index order
+        hits = np.sort(hits[np.argsort(base[hits])[:64]])
+    assert len(fr.r) >= len(hits) > 0  # the heights first, then the near collision distances
+    np.testing.assert_array_equal(fr.r[:len(hits)], 0.0)  # clear of the floor: kept, not pushed
+    eps = 1e-7
+    for i in range(model.nv):
+        dq = np.zeros(model.nv)
+        dq[i] = eps
+        pin.forwardKinematics(model, data, pin.integrate(model, Q[t], dq))
+        np.testing.assert_allclose(fr.A[:len(hits), i] / sv, (rt.floor_points.heights(data)[hits] - base[hits]) / eps,
+                                   atol=1e-5)
+
+
 def test_contact_lock_holds_a_creeping_foot_and_keeps_the_hard_rows(scene, sequential):
     """A pose whose root creeps 2 mm per frame slides both feet at 6 cm/s; locking the points of one
     foot keeps them within lock_speed x dt of the previous (locked) frame, frame after frame."""

@@ -49,6 +49,7 @@ import pinocchio as pin
 from umr_pin.conventions import ROOT_NQ, UP
 from umr_pin.errors import InputError
 from umr_pin.io.result import RetargetResult
+from umr_pin.retarget.collision import floor_distances, self_distances
 from umr_pin.retarget.constraints import (
     ConstraintRows,
     FloorCollision,
@@ -58,7 +59,7 @@ from umr_pin.retarget.constraints import (
 )
 from umr_pin.retarget.contacts import SelfContactMapper, ground_map
 from umr_pin.retarget.dp import merge_bidirectional
-from umr_pin.retarget.filter import filter_trajectory
+from umr_pin.retarget.filter import FrameRows, filter_trajectory
 from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact, NoSlipRows
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.retarget.qp import FLAG_FALLBACK
@@ -132,6 +133,8 @@ LOCK_SLACK = 1e-5
 LOCK_SLACK_BANDS = 1.0
 #: Cost (1/m^2, against the keep cost of 1/rad^2) of the held points' heights in the contact lock.
 LOCK_HEIGHT_COST = 1e4
+#: At most this many (the lowest) near-floor points per frame keep their height in the filter.
+FILTER_HEIGHT_POINTS = 64
 
 
 def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
@@ -576,12 +579,91 @@ class Retargeter:
             log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
         return out, mask
 
+    def filter_rows(self, qpos: np.ndarray, held: list[np.ndarray]) -> list[FrameRows]:
+        """The point rows (:class:`~umr_pin.retarget.filter.FrameRows`) that keep the filter from
+        moving the feet and from undoing the hard rows, linearised at the passes' trajectory
+        ``qpos`` (T, nq).
+
+        - Held points: for each frame t >= 1 with held points ``held[t]``, the same points as the
+          pass's and the contact lock's :class:`NoSlipRows` (those correspondence points and their
+          links' floor-touching hull corners, chosen at frame t - 1), with the rows
+          sqrt(c_h) (p_i(q_t) - p_i(q_{t-1}))_xy: no horizontal step between frames
+          (c_h = ``postprocess.filter_hold_cost``).
+        - Kept geometry, at every frame (c_k = ``postprocess.filter_keep_cost``, b =
+          ``postprocess.filter_keep_band``): sqrt(c_k) dz_i of the floor points (correspondence
+          points and hull corners) lower than b above the floor, at most
+          :data:`FILTER_HEIGHT_POINTS` of the lowest; sqrt(c_k) dphi_k of the collision objects
+          within b of the floor margin and of the self-collision pairs within b of the self
+          margin (the hard rows' Jacobians), each row sqrt(c_k) min(gap, 0) + sqrt(c_k) dgap: a clear
+          gap keeps its value to first order, one the pass left violated (relaxed rows) is pulled
+          back to its bound.
+
+        Why: the filter smooths every column alone, and each joint's small change moves a planted
+        foot (G1, CMU 131_01: planted sliding 2.8 cm/s before the filter, 4.3 after), which the
+        contact lock then re-solved frame by frame (~3 ms each, with fresh floor and collision
+        rows) on ~80 % of the held frames.  Held feet alone moved the other geometry instead: the
+        final projection re-solved up to 77 frames of a clip for self-collision (Talos).
+        """
+        pp, cst = self.settings.postprocess, self.settings.constraints
+        model, nv = self.model, self.model.nv
+        sh, sk = np.sqrt(pp.filter_hold_cost), np.sqrt(pp.filter_keep_cost)
+        out: list[FrameRows] = []
+        if sh == 0.0 and sk == 0.0:
+            return out
+        cs, band = self.collision_set, pp.filter_keep_band
+        distances = []  # (query, margin) of the collision rows
+        if sk > 0.0 and cs is not None:
+            if cst.floor_collision:
+                distances.append((lambda q: floor_distances(cs, q, cst.z_floor, cst.floor_margin + band, update=False),
+                                  cst.floor_margin))
+            if cst.self_collision:
+                distances.append((lambda q: self_distances(cs, q, cst.self_margin + band, update=False),
+                                  cst.self_margin))
+        datas = (model.createData(), model.createData())
+        fp, top = self.floor_points, cst.z_floor + band
+        for t in range(len(qpos)):
+            d, dp = datas[t % 2], datas[(t - 1) % 2]
+            pin.computeJointJacobians(model, d, qpos[t])  # placements and joint Jacobians at q_t
+            if sk > 0.0:
+                near = fp.below(d, top)
+                low = near.heights < top
+                idx, z = near.index[low], near.heights[low]
+                if len(idx) > FILTER_HEIGHT_POINTS:
+                    pick = np.sort(np.argpartition(z, FILTER_HEIGHT_POINTS)[:FILTER_HEIGHT_POINTS])
+                    idx, z = idx[pick], z[pick]
+                gaps = [z - cst.z_floor] if len(idx) else []
+                rows = [fp.evaluate(model, d, idx=idx, update=False).Jp[:, 2, :]] if len(idx) else []
+                if distances:
+                    cs.update(qpos[t])
+                for query, margin in distances:
+                    D = query(qpos[t])
+                    if len(D.phi):
+                        gaps.append(D.phi - margin)
+                        rows.append(D.jacobians(model, d))  # the hard rows' d phi / d dq
+                if rows:
+                    # kept where clear (gap >= 0), pushed back to the bound where the pass left it violated
+                    out.append(FrameRows(t, sk * np.minimum(np.concatenate(gaps), 0.0), sk * np.vstack(rows)))
+            if t == 0 or sh == 0.0 or not len(held[t]):
+                continue
+            idx = held[t]
+            for ns in self._no_slip(dp, idx, self.points.positions(dp, idx), 0.0):  # the sets, chosen at t - 1
+                if not len(ns.index):
+                    continue
+                k0 = ns.points.evaluate(model, dp, idx=ns.index, update=False)
+                k1 = ns.points.evaluate(model, d, idx=ns.index, update=False)
+                out.append(FrameRows(t, sh * (k1.positions - k0.positions)[:, :2].reshape(-1),
+                                     sh * k1.Jp[:, :2, :].reshape(-1, nv), sh * k0.Jp[:, :2, :].reshape(-1, nv)))
+        return out
+
     def lock_contacts(self, qpos: np.ndarray, held: list[np.ndarray], frame_ids: np.ndarray,
                       fps: float) -> tuple[np.ndarray, np.ndarray]:
         """Hold the planted feet of a filtered trajectory ``qpos`` (T, nq); returns (qpos, mask).
 
-        The filter smooths every column and so lets a planted foot creep (G1, CMU 131_01: 2.8 cm/s
-        planted sliding before the filter, 4.3 after).  Frame by frame, in time order, each frame
+        The filter's rows (:meth:`filter_rows`) hold the feet to first order; this makes it exact
+        where they did not (linearisation, the filter's compromise with smoothness: ~20 of ~240
+        held frames a clip over 7 robots, ~190 behind the plain column filter, which let a planted
+        foot creep: G1, CMU 131_01, 2.8 cm/s planted sliding before it, 4.3 after).  Frame by
+        frame, in time order, each frame
         t >= 1 whose pass held points ``held[t]`` (indices into the selected points, see
         :class:`PassResult`) gets the same :class:`NoSlipRows` as in the pass (those points and
         their links' floor-touching hull corners), now around their positions at the FINAL frame
@@ -676,9 +758,9 @@ class Retargeter:
         else:
             Q, cost, flags = fwd.qpos, fwd.cost, fwd.flags
         if st.postprocess.filter and len(Q) > 3:
-            Q = filter_trajectory(self.model, Q, st.filter, self.limits)
+            held = fwd.held if st.mode != "bidirectional" else held_in_time_order(fwd.held, bwd.held, dp.choice)
+            Q = filter_trajectory(self.model, Q, st.filter, self.limits, rows=self.filter_rows(Q, held))
             if st.postprocess.contact_lock:
-                held = fwd.held if st.mode != "bidirectional" else held_in_time_order(fwd.held, bwd.held, dp.choice)
                 Q, locked = self.lock_contacts(Q, held, ids, float(motion.fps))
                 extras["locked"] = locked
         if st.postprocess.project:

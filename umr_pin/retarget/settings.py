@@ -245,6 +245,15 @@ class PostprocessSettings:
             millimetres from the locked one; measured against 3 (G1 demo and cmu_131_03, Talos
             cmu_131_01, simple_humanoid cmu_131_03): planted sliding 0.52 / 3.09 / 2.79 / 3.16 vs
             0.53 / 3.06 / 2.67 / 3.11 cm/s, the same contacts and floor, the lock a third cheaper.
+        filter_hold_cost: cost (1/m^2, against the filter's unit cost per rad^2 or m^2 of change)
+            of a held point's horizontal step between consecutive frames, inside the trajectory
+            filter (:meth:`~umr_pin.retarget.retargeter.Retargeter.filter_rows`); 0: the columns
+            are filtered alone and the contact lock restores the feet.
+        filter_keep_cost: cost (1/m^2) of a change, by the filter, of the geometry the hard rows
+            of the passes were close to: heights of the floor points lower than
+            ``filter_keep_band`` above the floor, distances of the collision objects and pairs
+            within ``filter_keep_band`` of their floor / self-collision margins.
+        filter_keep_band: metres.
     """
 
     filter: bool = True
@@ -254,10 +263,15 @@ class PostprocessSettings:
     contact_lock: bool = True
     lock_speed: float = 0.01
     lock_iters: int = 1
+    filter_hold_cost: float = 1e5
+    filter_keep_cost: float = 1e5
+    filter_keep_band: float = 0.01
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.lock_speed) and self.lock_speed >= 0):
-            raise ConfigError(f"postprocess.lock_speed must be finite and >= 0, got {self.lock_speed}")
+        for name in ("lock_speed", "filter_hold_cost", "filter_keep_cost", "filter_keep_band"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"postprocess.{name} must be finite and >= 0, got {v}")
         if not (self.project_tol >= 0 and self.project_iters >= 1 and self.lock_iters >= 1):
             raise ConfigError(f"postprocess: project_tol >= 0, project_iters >= 1 and lock_iters >= 1 are "
                               f"required, got {self.project_tol}, {self.project_iters}, {self.lock_iters}")
