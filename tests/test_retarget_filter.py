@@ -234,6 +234,15 @@ def test_point_rows_in_windows_match_one_solve(g1, rng, monkeypatch):
     windows = filter_trajectory(g1, traj, rows=rows)
     assert np.abs(whole - traj).max() > 1e-2  # the rows move the trajectory
     np.testing.assert_allclose(windows, whole, atol=1e-7)
+    # a row source is asked window by window (every column then solved jointly): the same answer
+    asked = []
+
+    def source(s, e):
+        asked.append((s, e))
+        return [r for r in rows if s <= r.t < e]
+
+    np.testing.assert_allclose(filter_trajectory(g1, traj, rows=source), windows, atol=1e-9)
+    assert asked == [(0, 70), (10, 110), (50, 150), (90, 160)]  # windows of 40 frames, 30 more each side
 
 
 def test_point_rows_respect_joint_limits_without_moving_the_points(g1, rng):

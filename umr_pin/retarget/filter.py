@@ -85,6 +85,11 @@ class FrameRows:
     B: np.ndarray | None = None
 
 
+#: ``rows(start, stop)``: the :class:`FrameRows` of the frames start <= t < stop (one window of the
+#: coupled solve; rows outside it are ignored).
+RowSource = Callable[[int, int], Sequence[FrameRows]]
+
+
 @dataclass(frozen=True)
 class FilterSettings:
     """Weights and switches of the trajectory filter.
@@ -241,20 +246,22 @@ def _solve_window(base: np.ndarray, settings: FilterSettings, rows: list, fix_st
     return Z
 
 
-def _solve_coupled(base: np.ndarray, settings: FilterSettings, rows: list, lower: np.ndarray,
-                   upper: np.ndarray) -> np.ndarray:
-    """Corrections (T, m) of the coupled columns, window by window (:data:`COUPLED_WINDOW`)."""
+def _windows(T: int) -> list[tuple[int, int, int, int]]:
+    """(a, b, s, e): the frames [a, b) kept from the solve over [s, e) (:data:`COUPLED_WINDOW`)."""
+    if T <= COUPLED_WINDOW + 2 * COUPLED_OVERLAP:
+        return [(0, T, 0, T)]
+    return [(a, min(T, a + COUPLED_WINDOW), max(0, a - COUPLED_OVERLAP),
+             min(T, a + COUPLED_WINDOW + COUPLED_OVERLAP)) for a in range(0, T, COUPLED_WINDOW)]
+
+
+def _solve_coupled(base: np.ndarray, settings: FilterSettings, groups: Callable[[int, int], list],
+                   lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Corrections (T, m) of the coupled columns, window by window; ``groups(s, e)``: the row
+    groups (t, r, A, B) of the frames s <= t < e in these columns."""
     T = len(base)
     Z = np.zeros_like(base)
-    if T <= COUPLED_WINDOW + 2 * COUPLED_OVERLAP:
-        spans = [(0, T, 0, T)]
-    else:
-        spans = [(a, min(T, a + COUPLED_WINDOW), max(0, a - COUPLED_OVERLAP),
-                  min(T, a + COUPLED_WINDOW + COUPLED_OVERLAP)) for a in range(0, T, COUPLED_WINDOW)]
-    ts = np.array([r[0] for r in rows], dtype=np.int64)
-    for a, b, s, e in spans:
-        sel = np.flatnonzero((ts >= s) & (ts < e)).tolist()
-        local = [(rows[i][0] - s,) + tuple(rows[i][1:]) for i in sel]
+    for a, b, s, e in _windows(T):
+        local = [(t - s, r, A, B) for t, r, A, B in groups(s, e)]
         Zw = _solve_window(base[s:e], settings, local, settings.anchor_start and s == 0,
                            settings.anchor_end and e == T, lower, upper)
         Z[a:b] = Zw[a - s:b - s]
@@ -275,14 +282,15 @@ def has_free_flyer(model: pin.Model) -> bool:
 
 def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettings = FilterSettings(),
                       limits: JointLimits | None = None, project: ProjectFn | None = None,
-                      rows: Sequence[FrameRows] = ()) -> np.ndarray:
+                      rows: Sequence[FrameRows] | RowSource = ()) -> np.ndarray:
     """Filter a trajectory (T, nq) in Pinocchio layout; returns a new (T, nq) array.
 
     Scalar joints always; the root translation / orientation as ``settings`` says (only for a
     free-flyer root).  With point ``rows`` (:class:`FrameRows`, linearised at ``qpos``) the
     columns they read are solved jointly with them (module doc); without, every column alone.
-    Then joints are clipped to ``limits`` (default: the model's) and ``project`` (if given) is
-    applied to the whole trajectory.
+    ``rows`` may be a :data:`RowSource` instead, asked window by window (memory stays bounded on
+    long clips); every column is then solved jointly.  Then joints are clipped to ``limits``
+    (default: the model's) and ``project`` (if given) is applied to the whole trajectory.
     """
     qpos = np.asarray(qpos, dtype=float)
     if qpos.ndim != 2 or qpos.shape[1] != model.nq:
@@ -307,10 +315,10 @@ def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettin
     vidx.append(jv)
     X, vidx = np.hstack(base), np.concatenate(vidx)
     m = X.shape[1]
-    coupled, frows = np.zeros(m, dtype=bool), []
-    if len(rows) and T >= 3:
-        Rm = Rotation.from_quat(qpos[:, 3:7]).as_matrix() if trans else None
+    Rm = Rotation.from_quat(qpos[:, 3:7]).as_matrix() if trans else None
 
+    def groups(frame_rows: Sequence[FrameRows], start: int, stop: int) -> list:
+        """One (t, r, A, B) per frame start <= t < stop, A and B in filter coordinates (all m columns)."""
         def to_filter(J: np.ndarray, t: int) -> np.ndarray:
             Jf = J[:, vidx]
             if trans:
@@ -318,13 +326,15 @@ def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettin
             return Jf
 
         by_frame: dict[int, list[FrameRows]] = {}
-        for fr in rows:
+        for fr in frame_rows:
             t = int(fr.t)
             k = len(fr.r)
             if not 0 <= t < T or np.shape(fr.A) != (k, model.nv) or (
                     fr.B is not None and (t == 0 or np.shape(fr.B) != (k, model.nv))):
                 raise InputError(f"filter_trajectory: FrameRows at t={t} do not fit {T} frames of nv={model.nv}")
-            by_frame.setdefault(t, []).append(fr)
+            if start <= t < stop:
+                by_frame.setdefault(t, []).append(fr)
+        out_groups = []
         for t in sorted(by_frame):  # one stacked group per frame
             group = by_frame[t]
             A = to_filter(np.vstack([fr.A for fr in group]).astype(float, copy=False), t)
@@ -332,19 +342,31 @@ def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettin
             if any(fr.B is not None for fr in group):
                 B = to_filter(np.vstack([np.zeros_like(fr.A) if fr.B is None else fr.B for fr in group])
                               .astype(float, copy=False), t - 1)
-                coupled |= np.any(B != 0.0, axis=0)
+            out_groups.append((t, np.concatenate([np.asarray(fr.r, dtype=float) for fr in group]), A, B))
+        return out_groups
+
+    coupled = np.zeros(m, dtype=bool)
+    if T >= 3 and callable(rows):
+        coupled[:] = True
+        window_groups = lambda s, e: groups(rows(s, e), s, e)
+    elif T >= 3 and len(rows):
+        every = groups(rows, 0, T)
+        for _, _, A, B in every:
             coupled |= np.any(A != 0.0, axis=0)
-            frows.append((t, np.concatenate([np.asarray(fr.r, dtype=float) for fr in group]), A, B))
+            if B is not None:
+                coupled |= np.any(B != 0.0, axis=0)
+        window_groups = lambda s, e: [g for g in every if s <= g[0] < e]
     limits = limits or JointLimits.from_model(model)
     Y = X.copy()
     if (~coupled).any():
         Y[:, ~coupled] = smooth_columns(X[:, ~coupled], settings)
     if coupled.any():
-        frows = [(t, r, A[:, coupled], None if B is None else B[:, coupled]) for t, r, A, B in frows]
+        cols = np.flatnonzero(coupled)
+        only = lambda s, e: [(t, r, A[:, cols], None if B is None else B[:, cols]) for t, r, A, B in window_groups(s, e)]
         lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
         nj = len(jq)
         lo[m - nj:], hi[m - nj:] = limits.lower[jq], limits.upper[jq]
-        Y[:, coupled] = X[:, coupled] + _solve_coupled(X[:, coupled], settings, frows, lo[coupled], hi[coupled])
+        Y[:, coupled] = X[:, coupled] + _solve_coupled(X[:, coupled], settings, only, lo[coupled], hi[coupled])
     k = 0
     if trans:
         out[:, :3] = Y[:, :3]

@@ -49,7 +49,7 @@ import pinocchio as pin
 from umr_pin.conventions import ROOT_NQ, UP
 from umr_pin.errors import InputError
 from umr_pin.io.result import RetargetResult
-from umr_pin.retarget.collision import floor_distances, self_distances
+from umr_pin.retarget.collision import self_distances
 from umr_pin.retarget.constraints import (
     ConstraintRows,
     FloorCollision,
@@ -579,10 +579,11 @@ class Retargeter:
             log.info("final projection re-solved %d of %d frames", int(mask.sum()), len(out))
         return out, mask
 
-    def filter_rows(self, qpos: np.ndarray, held: list[np.ndarray]) -> list[FrameRows]:
-        """The point rows (:class:`~umr_pin.retarget.filter.FrameRows`) that keep the filter from
-        moving the feet and from undoing the hard rows, linearised at the passes' trajectory
-        ``qpos`` (T, nq).
+    def filter_rows(self, qpos: np.ndarray, held: list[np.ndarray], start: int = 0,
+                    stop: int | None = None) -> list[FrameRows]:
+        """The point rows (:class:`~umr_pin.retarget.filter.FrameRows`) of the frames
+        ``start <= t < stop`` (default: all) that keep the filter from moving the feet and from
+        undoing the hard rows, linearised at the passes' trajectory ``qpos`` (T, nq).
 
         - Held points: for each frame t >= 1 with held points ``held[t]``, the same points as the
           pass's and the contact lock's :class:`NoSlipRows` (those correspondence points and their
@@ -592,11 +593,13 @@ class Retargeter:
         - Kept geometry, at every frame (c_k = ``postprocess.filter_keep_cost``, b =
           ``postprocess.filter_keep_band``): sqrt(c_k) dz_i of the floor points (correspondence
           points and hull corners) lower than b above the floor, at most
-          :data:`FILTER_HEIGHT_POINTS` of the lowest; sqrt(c_k) dphi_k of the collision objects
-          within b of the floor margin and of the self-collision pairs within b of the self
-          margin (the hard rows' Jacobians), each row sqrt(c_k) min(gap, 0) + sqrt(c_k) dgap: a clear
-          gap keeps its value to first order, one the pass left violated (relaxed rows) is pulled
-          back to its bound.
+          :data:`FILTER_HEIGHT_POINTS` of the lowest; sqrt(c_k) dphi_k of the self-collision pairs
+          within b of the self margin (the hard rows' Jacobians), each row sqrt(c_k) min(gap, 0) +
+          sqrt(c_k) dgap: a clear gap keeps its value to first order, one the pass left violated
+          (relaxed rows) is pulled back to its bound.  Not the collision objects' floor distances:
+          a flat sole's witness point is any point of its face (coal's answer depends on its
+          earlier queries), and as a kept row it changed the answer from run to run (7.5e-7 rad
+          on the test scene); the hull corners' heights hold the same soles.
 
         Why: the filter smooths every column alone, and each joint's small change moves a planted
         foot (G1, CMU 131_01: planted sliding 2.8 cm/s before the filter, 4.3 after), which the
@@ -612,16 +615,15 @@ class Retargeter:
             return out
         cs, band = self.collision_set, pp.filter_keep_band
         distances = []  # (query, margin) of the collision rows
-        if sk > 0.0 and cs is not None:
-            if cst.floor_collision:
-                distances.append((lambda q: floor_distances(cs, q, cst.z_floor, cst.floor_margin + band, update=False),
-                                  cst.floor_margin))
-            if cst.self_collision:
-                distances.append((lambda q: self_distances(cs, q, cst.self_margin + band, update=False),
-                                  cst.self_margin))
+        if sk > 0.0 and cs is not None and cst.self_collision:
+            distances.append((lambda q: self_distances(cs, q, cst.self_margin + band, update=False), cst.self_margin))
         datas = (model.createData(), model.createData())
         fp, top = self.floor_points, cst.z_floor + band
-        for t in range(len(qpos)):
+        stop = len(qpos) if stop is None else min(int(stop), len(qpos))
+        start = max(int(start), 0)
+        if start > 0:  # the kinematics of the frame before, for the held steps
+            pin.computeJointJacobians(model, datas[(start - 1) % 2], qpos[start - 1])
+        for t in range(start, stop):
             d, dp = datas[t % 2], datas[(t - 1) % 2]
             pin.computeJointJacobians(model, d, qpos[t])  # placements and joint Jacobians at q_t
             if sk > 0.0:
@@ -759,7 +761,9 @@ class Retargeter:
             Q, cost, flags = fwd.qpos, fwd.cost, fwd.flags
         if st.postprocess.filter and len(Q) > 3:
             held = fwd.held if st.mode != "bidirectional" else held_in_time_order(fwd.held, bwd.held, dp.choice)
-            Q = filter_trajectory(self.model, Q, st.filter, self.limits, rows=self.filter_rows(Q, held))
+            rows = (lambda a, b, Q=Q: self.filter_rows(Q, held, a, b)) if (
+                st.postprocess.filter_hold_cost > 0 or st.postprocess.filter_keep_cost > 0) else ()
+            Q = filter_trajectory(self.model, Q, st.filter, self.limits, rows=rows)  # rows asked per window
             if st.postprocess.contact_lock:
                 Q, locked = self.lock_contacts(Q, held, ids, float(motion.fps))
                 extras["locked"] = locked
