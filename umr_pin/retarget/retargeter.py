@@ -597,9 +597,9 @@ class Retargeter:
           within b of the self margin (the hard rows' Jacobians), each row sqrt(c_k) min(gap, 0) +
           sqrt(c_k) dgap: a clear gap keeps its value to first order, one the pass left violated
           (relaxed rows) is pulled back to its bound.  Not the collision objects' floor distances:
-          a flat sole's witness point is any point of its face (coal's answer depends on its
-          earlier queries), and as a kept row it changed the answer from run to run (7.5e-7 rad
-          on the test scene); the hull corners' heights hold the same soles.
+          a flat sole's witness point is any point of its face, the one coal returns jumps with a
+          last-bit change of the pose, and as a kept row it changed the answer from run to run
+          (7.5e-7 rad on the test scene); the hull corners' heights hold the same soles.
 
         Why: the filter smooths every column alone, and each joint's small change moves a planted
         foot (G1, CMU 131_01: planted sliding 2.8 cm/s before the filter, 4.3 after), which the
@@ -614,9 +614,7 @@ class Retargeter:
         if sh == 0.0 and sk == 0.0:
             return out
         cs, band = self.collision_set, pp.filter_keep_band
-        distances = []  # (query, margin) of the collision rows
-        if sk > 0.0 and cs is not None and cst.self_collision:
-            distances.append((lambda q: self_distances(cs, q, cst.self_margin + band, update=False), cst.self_margin))
+        self_rows = sk > 0.0 and cs is not None and cst.self_collision
         datas = (model.createData(), model.createData())
         fp, top = self.floor_points, cst.z_floor + band
         stop = len(qpos) if stop is None else min(int(stop), len(qpos))
@@ -635,13 +633,10 @@ class Retargeter:
                     idx, z = idx[pick], z[pick]
                 gaps = [z - cst.z_floor] if len(idx) else []
                 rows = [fp.evaluate(model, d, idx=idx, update=False).Jp[:, 2, :]] if len(idx) else []
-                if distances:
-                    cs.update(qpos[t])
-                for query, margin in distances:
-                    D = query(qpos[t])
-                    if len(D.phi):
-                        gaps.append(D.phi - margin)
-                        rows.append(D.jacobians(model, d))  # the hard rows' d phi / d dq
+                D = self_distances(cs, qpos[t], cst.self_margin + band) if self_rows else None
+                if D is not None and len(D.phi):
+                    gaps.append(D.phi - cst.self_margin)
+                    rows.append(D.jacobians(model, d))  # the hard rows' d phi / d dq
                 if rows:
                     # kept where clear (gap >= 0), pushed back to the bound where the pass left it violated
                     out.append(FrameRows(t, sk * np.minimum(np.concatenate(gaps), 0.0), sk * np.vstack(rows)))

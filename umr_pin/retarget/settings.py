@@ -251,8 +251,11 @@ class PostprocessSettings:
             are filtered alone and the contact lock restores the feet.
         filter_keep_cost: cost (1/m^2) of a change, by the filter, of the geometry the hard rows
             of the passes were close to: heights of the floor points lower than
-            ``filter_keep_band`` above the floor, distances of the collision objects and pairs
-            within ``filter_keep_band`` of their floor / self-collision margins.
+            ``filter_keep_band`` above the floor, distances of the self-collision pairs within
+            ``filter_keep_band`` of the self margin (kept where clear, pulled back to the bound
+            where the pass left them violated).  1e5: planted sliding CMU 1.96 cm/s over 7 robots
+            x 3 clips, jerk p95 x1.11 against the plain filter; 1e4: 2.02, x1.07; 1e3: 2.08,
+            x1.04 and self-penetration up to 0.93 mm.
         filter_keep_band: metres.
     """
 
