@@ -255,6 +255,31 @@ def test_held_sets_in_time_order_take_the_backward_set_of_the_frame_before():
     assert [g.tolist() for g in got] == [[], [7], [1, 2], [9], []]
 
 
+def test_a_recorded_held_set_gives_the_rows_the_pass_chose(sequential):
+    """The pass records each frame's no-slip points (HeldSet); the filter rows and the contact lock
+    rebuild the same NoSlipRows from it without choosing them again (no second spread)."""
+    from umr_pin.retarget.retargeter import HeldSet
+
+    rt, res = sequential
+    model, data = rt.model, rt.model.createData()
+    q = res.qpos[5].copy()
+    pin.forwardKinematics(model, data, q)
+    q[2] += rt.settings.constraints.z_floor + 0.002 - rt.floor_points.heights(data).min()  # a foot on the floor
+    pin.forwardKinematics(model, data, q)
+    foot = rt.points.joint_ids[int(np.argmin(rt.points.positions(data)[:, 2]))]
+    idx = np.flatnonzero(rt.points.joint_ids == foot)
+    chosen = rt._no_slip(data, idx, rt.points.positions(data, idx), 3e-4)
+    assert len(chosen) == 2 and len(chosen[0].index) < len(idx)  # a spread subset and the sole's corners
+    held = HeldSet(chosen[0].index, chosen[1].index)
+    assert len(held) == len(chosen[0].index) + len(chosen[1].index)
+    again = rt._held_rows(data, held, 3e-4)
+    for a, b in zip(chosen, again, strict=True):
+        assert a.points is b.points and np.array_equal(a.index, b.index) and a.tol == b.tol
+        np.testing.assert_array_equal(a.start, b.start)
+    # anchored points given as an index array are chosen as the pass does
+    assert all(np.array_equal(a.index, b.index) for a, b in zip(chosen, rt._held_rows(data, idx, 3e-4), strict=True))
+
+
 def test_filter_rows_keep_a_held_foot_still_and_the_floor_points_at_their_height(sequential):
     """The root creeps 2 mm a frame out and back (both ends at the same pose): the column filter
     moves a held foot with it, the filter with :meth:`Retargeter.filter_rows` keeps it still; the

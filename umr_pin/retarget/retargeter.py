@@ -80,6 +80,23 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
+class HeldSet:
+    """The points one frame's no-slip rows held, as the pass chose them (:meth:`Retargeter._no_slip`).
+
+    Attributes:
+        points: (K,) indices into the selected points (``Retargeter.points``).
+        corners: (L,) indices into the floor points (``Retargeter.floor_points``): the hull corners
+            of those links that touched the floor.
+    """
+
+    points: np.ndarray
+    corners: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.points) + len(self.corners)
+
+
+@dataclass(frozen=True)
 class PassResult:
     """One pass over the frames (in frame order, whatever the pass direction).
 
@@ -88,16 +105,15 @@ class PassResult:
         cost: (T,) mean squared residual row after each frame's last step.
         flags: (T,) int step flags.
         iterations: (T,) Gauss-Newton iterations run per frame.
-        held: (T,) per frame the correspondence points (indices into the selected points) whose
-            no-slip rows the frame's QP had (empty arrays where none): the contact lock after the
-            filter holds the same feet.
+        held: (T,) per frame the :class:`HeldSet` whose no-slip rows the frame's QP had (empty
+            arrays where none): the filter's rows and the contact lock hold the same points.
     """
 
     qpos: np.ndarray
     cost: np.ndarray
     flags: np.ndarray
     iterations: np.ndarray
-    held: list[np.ndarray]
+    held: list[HeldSet | np.ndarray]
 
 
 class _PassState:
@@ -111,7 +127,7 @@ class _PassState:
         self.q_prev2: np.ndarray | None = None
         self.prev_targets: np.ndarray | None = None      # (K, 3) point targets of the last solved frame
         self.prev_time: float | None = None              # its time (s)
-        self.held = np.zeros(0, dtype=np.int64)           # points under no-slip rows in the last frame
+        self.held: HeldSet | np.ndarray = np.zeros(0, dtype=np.int64)  # the last frame's no-slip points
 
 
 #: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
@@ -236,7 +252,7 @@ class _OncePerFrame:
         return ConstraintRows(r.A, r.lower - shift, r.upper - shift, r.name, r.relaxable, r.ids, r.optional)
 
 
-def held_in_time_order(forward: list[np.ndarray], backward: list[np.ndarray], choice: np.ndarray) -> list[np.ndarray]:
+def held_in_time_order(forward: list, backward: list, choice: np.ndarray) -> list:
     """The points the contact lock holds at each frame t (against frame t - 1) of a merged
     bidirectional trajectory.
 
@@ -422,7 +438,8 @@ class Retargeter:
             if len(gm.anchor_index) and c.no_slip and dt is not None:
                 no_slip = self._no_slip(state.solver.data, gm.anchor_index, kin0.positions[gm.anchor_index],
                                         c.no_slip_speed * dt)
-                state.held = gm.anchor_index
+                state.held = HeldSet(no_slip[0].index,
+                                     no_slip[1].index if len(no_slip) > 1 else np.zeros(0, dtype=np.int64))
         if self.mapper.enabled and c.self_cost > 0:
             sc = self.mapper(target_p)
             if len(sc):
@@ -479,6 +496,15 @@ class Retargeter:
             out.append(_first_points(NoSlipRows(fp, near, fp.positions(data, near), tol, k, self._spread_memo[1]),
                                      room))
         return out
+
+    def _held_rows(self, data: pin.Data, held: HeldSet | np.ndarray, tol: float) -> list:
+        """The :class:`NoSlipRows` of a frame's held points around their positions in ``data``: a
+        :class:`HeldSet` as the pass chose it, or anchored points (an index array) chosen here by
+        :meth:`_no_slip` (0.24 ms a frame on G1, once per held frame in the pass)."""
+        if not isinstance(held, HeldSet):
+            return self._no_slip(data, held, self.points.positions(data, held), tol)
+        return [NoSlipRows(pts, idx, pts.positions(data, idx), tol, per_link=len(idx))
+                for pts, idx in ((self.points, held.points), (self.floor_points, held.corners)) if len(idx)]
 
     def _hold(self, state: _PassState) -> FrameResult:
         """A frame whose source is not finite (NaN / inf vertices) or that the source marks invalid
@@ -585,9 +611,10 @@ class Retargeter:
         ``start <= t < stop`` (default: all) that keep the filter from moving the feet and from
         undoing the hard rows, linearised at the passes' trajectory ``qpos`` (T, nq).
 
-        - Held points: for each frame t >= 1 with held points ``held[t]``, the same points as the
-          pass's and the contact lock's :class:`NoSlipRows` (those correspondence points and their
-          links' floor-touching hull corners, chosen at frame t - 1), with the rows
+        - Held points: for each frame t >= 1 with held points ``held[t]`` (a :class:`HeldSet`, or
+          anchored points chosen as the pass does), the points of the pass's and the contact
+          lock's :class:`NoSlipRows` (those correspondence points and their links'
+          floor-touching hull corners, chosen at frame t - 1), with the rows
           sqrt(c_h) (p_i(q_t) - p_i(q_{t-1}))_xy: no horizontal step between frames
           (c_h = ``postprocess.filter_hold_cost``).
         - Kept geometry, at every frame (c_k = ``postprocess.filter_keep_cost``, b =
@@ -642,8 +669,7 @@ class Retargeter:
                     out.append(FrameRows(t, sk * np.minimum(np.concatenate(gaps), 0.0), sk * np.vstack(rows)))
             if t == 0 or sh == 0.0 or not len(held[t]):
                 continue
-            idx = held[t]
-            for ns in self._no_slip(dp, idx, self.points.positions(dp, idx), 0.0):  # the sets, chosen at t - 1
+            for ns in self._held_rows(dp, held[t], 0.0):
                 if not len(ns.index):
                     continue
                 k0 = ns.points.evaluate(model, dp, idx=ns.index, update=False)
@@ -661,9 +687,10 @@ class Retargeter:
         held frames a clip over 7 robots, ~190 behind the plain column filter, which let a planted
         foot creep: G1, CMU 131_01, 2.8 cm/s planted sliding before it, 4.3 after).  Frame by
         frame, in time order, each frame
-        t >= 1 whose pass held points ``held[t]`` (indices into the selected points, see
-        :class:`PassResult`) gets the same :class:`NoSlipRows` as in the pass (those points and
-        their links' floor-touching hull corners), now around their positions at the FINAL frame
+        t >= 1 whose pass held points ``held[t]`` (a :class:`HeldSet`, see :class:`PassResult`, or
+        anchored points as indices into the selected points, whose rows are chosen here) gets the
+        same :class:`NoSlipRows` as in the pass (those points and their links' floor-touching hull
+        corners), now around their positions at the FINAL frame
         t - 1, with the half-width ``postprocess.lock_speed`` x dt.  Frames inside the band, or out
         of it by at most one more half-width (:data:`LOCK_SLACK_BANDS`), are kept; the others are
         re-solved as the minimum-change projection
@@ -696,7 +723,7 @@ class Retargeter:
                 continue
             tol = pp.lock_speed * abs(float(frame_ids[t] - frame_ids[t - 1])) / fps
             pin.forwardKinematics(self.model, data_prev, out[t - 1])
-            rows = self._no_slip(data_prev, idx, self.points.positions(data_prev, idx), tol)
+            rows = self._held_rows(data_prev, idx, tol)
             pin.forwardKinematics(self.model, data, out[t])
             if max(r.violation(data) for r in rows) <= max(LOCK_SLACK, LOCK_SLACK_BANDS * tol):
                 continue
