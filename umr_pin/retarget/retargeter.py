@@ -21,9 +21,11 @@ Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state
 
 Bidirectional mode merges both passes with the Viterbi selection of :mod:`.dp` over the frame costs
 measured AFTER each frame's last step (continuity over joints and root).  Then the LQR filter
-(:mod:`.filter`, root orientation included), the contact lock (:meth:`Retargeter.lock_contacts`:
-the feet the passes held with no-slip rows are held again, in time order, against the creep the
-filter adds) and a final projection: every frame where the filtered
+(:mod:`.filter`, root orientation included) with point rows (:meth:`Retargeter.filter_rows`: the
+points the passes held, and the geometry near the floor and self-collision bounds, kept to first
+order), the contact lock (:meth:`Retargeter.lock_contacts`: the held points' no-slip rows imposed
+again, in time order, where the filter still let them creep) and a final projection: every frame
+where the filtered
 pose goes through the floor or into self-collision by more than ``postprocess.project_tol`` is
 re-solved as the minimum-change projection min ||q (-) q_filtered||^2 under the same hard rows
 (a few Gauss-Newton/QP iterations).  A per-frame vertical shift was rejected: it lifts the whole body
