@@ -268,10 +268,10 @@ def _solve_coupled(base: np.ndarray, settings: FilterSettings, groups: Callable[
     return Z
 
 
-def _scalar_joint_columns(model: pin.Model) -> np.ndarray:
-    cols = [model.joints[j].idx_q for j in range(1, model.njoints)
-            if model.joints[j].nq == 1 and model.joints[j].nv == 1]
-    return np.array(cols, dtype=np.int64)
+def _scalar_joint_columns(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+    """(idx_q, idx_v) of the scalar joints (nq == nv == 1), in model order."""
+    js = [model.joints[j] for j in range(1, model.njoints) if model.joints[j].nq == 1 and model.joints[j].nv == 1]
+    return np.array([j.idx_q for j in js], dtype=np.int64), np.array([j.idx_v for j in js], dtype=np.int64)
 
 
 def has_free_flyer(model: pin.Model) -> bool:
@@ -299,9 +299,7 @@ def filter_trajectory(model: pin.Model, qpos: np.ndarray, settings: FilterSettin
     out = qpos.copy()
     ff = has_free_flyer(model)
     trans, rot = ff and settings.root_translation, ff and settings.root_orientation and T >= 3
-    jq = _scalar_joint_columns(model)
-    jv = np.array([model.joints[j].idx_v for j in range(1, model.njoints)
-                   if model.joints[j].nq == 1 and model.joints[j].nv == 1], dtype=np.int64)
+    jq, jv = _scalar_joint_columns(model)
     # filter coordinates: [root translation (world, 3)] [root rotation (body delta, 3)] [scalar joints]
     base, vidx = [], []
     if trans:
