@@ -66,6 +66,27 @@ def test_inequality_rows_match_slsqp(rng):
     assert min(rows[0].violation(res.dq), rows[1].violation(res.dq)) <= 1e-6
 
 
+def test_minimum_norm_step_back_inside_rows_meets_the_kkt_conditions(rng):
+    """min 1/2 ||dq||^2 (the final projection's first step: g = 0) under rows A dq >= b along one
+    direction (a foot's floor heights).  ProxSuite's residual tests alone accepted multipliers on
+    rows left slack: all of 50 such problems ended "solved" 0.6 mm - 2.6 cm from the minimiser with
+    no row active.  KKT: feasible, H dq = A_act^T lam with lam >= 0 on the active rows."""
+    H = (1.0 + 0.01) * np.eye(NV)  # the unit keep cost and the damping mu
+    for _ in range(20):
+        A = 0.1 * rng.normal(size=(15, NV))
+        A[:, 2] += 1.0
+        b = rng.uniform(-0.05, 0.05, 15)
+        dq = StepQP(NV, settings=NO_TRUST).solve_normal(np.eye(NV), np.zeros(NV),
+                                                         rows=[ConstraintRows(A, b, np.full(15, np.inf))]).dq
+        slack = A @ dq - b
+        assert slack.min() > -1e-6
+        act = slack < 1e-5  # the gap tolerance (1e-7) over a small multiplier: slack ~1e-6
+        assert act.any()  # b has positive entries: dq = 0 is infeasible, so some row binds
+        lam, *_ = np.linalg.lstsq(A[act].T, H @ dq, rcond=None)
+        np.testing.assert_allclose(A[act].T @ lam, H @ dq, atol=1e-6)
+        assert lam.min() > -1e-6
+
+
 def test_trust_region_is_the_lm_solution(rng):
     r, J = problem(rng, scale=3.0)
     qp = StepQP(NV, settings=QPSettings(max_rows=8))
@@ -186,6 +207,8 @@ def test_too_many_rows_are_dropped_not_fatal(rng, caplog):
 def test_settings_validation():
     with pytest.raises(ConfigError, match="damping"):
         QPSettings(damping=-1.0)
+    with pytest.raises(ConfigError, match="eps_gap"):
+        QPSettings(eps_gap=0.0)
 
 
 def test_alternating_row_sets_never_fall_back(g1_urdf):
