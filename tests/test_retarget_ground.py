@@ -208,7 +208,8 @@ def test_solver_does_not_stop_early_while_a_long_step_drags_a_held_foot(g1, rng)
 
     out = {}
     for tol in (np.inf, 1e-4):
-        settings = SolverSettings(iters=6, cost_tol=10.0, hold_tol=tol, qp=QPSettings())
+        # no trust region: its long steps also make the cached rows re-read (counted below)
+        settings = SolverSettings(iters=6, cost_tol=10.0, hold_tol=tol, qp=QPSettings(trust_radius=np.inf))
         cached = Cached()
         res = FrameSolver(g1, settings=settings).solve(q0, [pull], [held, cached], points=points)
         pin.forwardKinematics(g1, data, res.q)

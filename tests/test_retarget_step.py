@@ -162,3 +162,83 @@ def test_kinematics_reuse_is_exact(g1, scene, rng):
     pin.computeJointJacobians(g1, expected, q2)
     np.testing.assert_allclose(solver.data.oMi[5].translation, expected.oMi[5].translation, atol=1e-14)
     np.testing.assert_allclose(solver.data.J, expected.J, atol=1e-14)
+
+
+def test_a_frame_does_not_end_inside_the_rows_it_did_not_have(g1, scene):
+    """Rows kept over a frame's iterations (read at its warm start) miss a point that was above the
+    floor band there: one long step (15 cm down, cost_tol 10 makes it the last) puts it 5 cm into
+    the floor.  The feasibility test reads the rows at the last iterate and takes the smallest step
+    back inside them (the rotation it may use costs a second one); the rows it read last are those
+    the next frame, warm-started there, keeps."""
+    from umr_pin.retarget.qp import QPSettings
+    from umr_pin.retarget.retargeter import _OncePerFrame
+
+    points, lim, q_true = scene
+    data = g1.createData()
+    z0 = points.evaluate(g1, data, q_true).positions[:, 2]
+    q_start = q_true.copy()
+    q_start[2] += 0.1 - z0.min()  # the lowest point 10 cm up, above the 5 cm band
+    kin = points.evaluate(g1, data, q_start)
+    tracking = PointTracking(points, np.arange(len(points)), kin.positions - np.array([0.0, 0.0, 0.15]), cost=10.0)
+    out = {}
+    for tol, extra in ((np.inf, 0), (1e-3, 2)):
+        floor = _OncePerFrame(FloorPoints(points, z_floor=0.0, band=0.05, max_rows=128))
+        settings = SolverSettings(iters=1, cost_tol=10.0, feasibility_tol=tol, feasibility_iters=extra,
+                                  qp=QPSettings())
+        res = FrameSolver(g1, lim, settings).solve(q_start, [tracking], [floor], points=points)
+        out[tol] = (res, points.evaluate(g1, data, res.q).positions[:, 2].min(), floor)
+    res, low, _ = out[np.inf]
+    assert res.iterations == 1 and low < -0.04  # the 15 cm root step, no row held it
+    res, low, floor = out[1e-3]
+    assert 1 < res.iterations <= 3 and -1e-3 < low < 2e-3  # back on the floor, not lifted off it
+    # the rows read at the last iterate stay for a frame warm-started there, and only for it
+    kept = floor._at
+    np.testing.assert_array_equal(kept[0], res.q)
+    floor.start(res.q.copy())
+    assert floor._at is kept
+    fresh = FloorPoints(points, z_floor=0.0, band=0.05, max_rows=128).rows(g1, data, res.q)
+    np.testing.assert_array_equal(floor.rows(g1, data, res.q).lower, fresh.lower)
+    q_other = res.q.copy()
+    q_other[0] += 1e-9
+    floor.start(q_other)
+    assert floor._at is None
+
+
+def test_feasibility_settings_are_checked():
+    from umr_pin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="feasibility_tol"):
+        SolverSettings(feasibility_tol=0.0)
+    with pytest.raises(ConfigError, match="feasibility_iters"):
+        SolverSettings(feasibility_iters=-1)
+
+
+def test_a_trust_region_step_makes_cached_rows_read_again(g1, scene):
+    """Rows cached at a frame's first iterate miss what a long step brings close: after every step
+    the trust region cut, the solver has them re-read (and not after a short one)."""
+    from umr_pin.retarget.constraints import ConstraintRows
+
+    points, lim, q_true = scene
+    kin = points.evaluate(g1, g1.createData(), q_true)
+    tracking = PointTracking(points, np.arange(len(points)), kin.positions, cost=10.0)
+
+    class Cached:
+        resets = 0
+
+        def rows(self, model, data, q, kin=None):
+            return ConstraintRows.empty(model.nv, "cached")
+
+        def reset(self):
+            self.resets += 1
+
+    q0 = pin.neutral(g1)
+    q0[2] = 0.8
+    out = []
+    for start in (q0, q_true):  # far from the answer (long steps), at it (short ones)
+        cached = Cached()
+        res = FrameSolver(g1, lim, SolverSettings(iters=3, cost_tol=1e-12)).solve(start, [tracking], [cached],
+                                                                               points=points)
+        out.append((res, cached.resets))
+    (far, far_resets), (near, near_resets) = out
+    assert far.flags & FLAG_TRUST_REGION and far_resets == far.iterations == 3
+    assert not near.flags & FLAG_TRUST_REGION and near_resets == 0

@@ -235,6 +235,10 @@ class _OncePerFrame:
     (coal distances, the lowest of all surface points) are the most expensive part of an
     iteration, and a warm-started frame moves by millimetres; first frames of a pass (15
     iterations from a rough start) and the final projection use the plain blocks.
+
+    The solver's feasibility test reads the rows afresh at a frame's last iterate; :meth:`start`
+    keeps them for the next frame when it is warm-started there (a sequential pass: the geometry
+    queries of a frame's start are then those of the frame before's end, asked once).
     """
 
     def __init__(self, block) -> None:
@@ -243,6 +247,11 @@ class _OncePerFrame:
 
     def reset(self) -> None:
         self._at = None
+
+    def start(self, q: np.ndarray) -> None:
+        """Begin a frame warm-started at ``q``: keep the rows only if they were read at ``q`` exactly."""
+        if self._at is not None and not np.array_equal(self._at[0], q):
+            self._at = None
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray, kin=None) -> ConstraintRows:
         if self._at is None:
@@ -458,7 +467,7 @@ class Retargeter:
         else:
             constraints = self._cached_constraints
             for block in constraints:
-                block.reset()
+                block.start(self.limits.clamp(self.model, q_init))
         if no_slip is not None:  # last: over max_rows the QP drops rows from the end, floor and
             constraints = [*constraints, *no_slip]  # collision rows go first
         env = self._scene_terms
@@ -821,7 +830,9 @@ class Retargeter:
     def step(self, frame_vertices: np.ndarray) -> np.ndarray:
         """Solve the next streamed frame (posed vertices (V, 3)) sequentially; returns q (nq,).
 
-        Call :meth:`begin` first.  No filter and no bidirectional pass (they need the future).
+        Call :meth:`begin` first.  No filter and no bidirectional pass (they need the future), so
+        no final projection either: a streamed frame ends within ``solver.feasibility_tol`` of its
+        floor and collision rows (the solver's own test), not exactly on them.
         """
         if self._stream is None:
             raise InputError("Retargeter.step: call begin(template, faces) before streaming frames")

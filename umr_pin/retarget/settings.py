@@ -293,7 +293,15 @@ def _default_solver() -> SolverSettings:
     # hold_tol 1 mm: no early stop while a held point is dragged more than 1 mm out of its no-slip
     # band by the (nonlinear) step; GR2T2 demo planted sliding 2.35 -> 0.86 cm/s, G1 demo 1.78
     # iterations per frame as before (0.1 mm: 1.94 iterations, no better on the CMU clips).
-    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=3e-2, hold_tol=1e-3, qp=QPSettings())
+    # feasibility_tol 1 mm, at most 2 steps: the pass's own output (what step() streams) ended
+    # frames up to 9.6 mm into the floor and 91 mm into a self pair (43 frames beyond 5 mm over 7
+    # robots x 3 clips, 405 beyond 0.5 mm); with the test, the re-read after trust-region steps and
+    # the QP's duality-gap test, 0.98 mm at most (134 beyond 0.5 mm), 1.65 instead of 1.64 steps a
+    # frame; the final trajectory as good or better: projected frames 6.9 -> 3.1 a clip, source
+    # contacts kept 97.8 -> 98.1 %, planted sliding demo 0.21 -> 0.24 and CMU 1.89 -> 1.85 cm/s,
+    # the same jerk and fidelity.
+    return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=3e-2, hold_tol=1e-3,
+                          feasibility_tol=1e-3, feasibility_iters=2, qp=QPSettings())
 
 
 @dataclass(frozen=True)

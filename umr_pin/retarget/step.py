@@ -27,7 +27,8 @@ from umr_pin.errors import ConfigError
 from umr_pin.retarget.blocks import NormalEquations, ResidualBlock
 from umr_pin.retarget.constraints import ConstraintRows, JointLimits
 from umr_pin.retarget.points import BoundPoints, PointKinematics
-from umr_pin.retarget.qp import QPSettings, StepQP
+from umr_pin.retarget.qp import FLAG_TRUST_REGION, QPSettings, StepQP
+from umr_pin.retarget.smoothness import VelocitySmoothness
 
 log = logging.getLogger(__name__)
 
@@ -40,11 +41,20 @@ class ConstraintBlock(Protocol):
     solver does not stop early while it exceeds ``SolverSettings.hold_tol``.  A block that keeps
     its rows over a frame's iterations offers ``reset()`` (forget them): the solver calls it before
     such an extra iteration (rows shifted from a distant iterate made those QPs infeasible, iCub
-    CMU 131_03: 28 frames in slack fallbacks, 6 instead of 70 frames/s).
+    CMU 131_03: 28 frames in slack fallbacks, 6 instead of 70 frames/s), after a trust-region
+    step, and before the feasibility test at the frame's last iterate.  The blocks without
+    ``violation`` are the ones that test reads (floor, collision, scene rows).
     """
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
              kin: PointKinematics | None = None) -> ConstraintRows: ...
+
+
+def _reset(constraints: Sequence[ConstraintBlock]) -> None:
+    """Make every block that caches its rows read them again at its next ``rows`` call."""
+    for c in constraints:
+        if hasattr(c, "reset"):
+            c.reset()
 
 
 def _held(constraints: Sequence[ConstraintBlock], data: pin.Data, tol: float) -> bool:
@@ -65,6 +75,13 @@ class SolverSettings:
             is violated by more than this at the new iterate (m): the rows hold the LINEARISED
             motion, and a long step can still drag a held foot (GR2T2 demo frame 163: |dq| 0.29,
             rows met, held points 5 mm out of their 0.33 mm band after the step).
+        feasibility_tol: at the end of a frame, read the other constraint blocks' rows afresh at
+            the last iterate q (``lower <= A 0 <= upper`` exactly, not shifted from an earlier
+            iterate) and, while one is violated by more than this (m; inf: off), take the
+            smallest step back inside them (min ||dq||^2 under every row).  A long step meets
+            its linearised floor and collision rows and can still end inside: a pair beyond the
+            collision threshold at the frame's start is not in its rows at all.
+        feasibility_iters: at most this many of those steps per frame.
         qp: settings of the step QP.
     """
 
@@ -73,6 +90,8 @@ class SolverSettings:
     step_tol: float = 1e-6
     cost_tol: float = 1e-6
     hold_tol: float = float("inf")
+    feasibility_tol: float = float("inf")
+    feasibility_iters: int = 0
     qp: QPSettings = field(default_factory=QPSettings)
 
     def __post_init__(self) -> None:
@@ -81,6 +100,9 @@ class SolverSettings:
         if self.iters < 1 or self.first_iters < 1:
             raise ConfigError(f"SolverSettings: iters and first_iters must be >= 1, got {self.iters}, "
                               f"{self.first_iters}")
+        if not (self.feasibility_tol > 0 and self.feasibility_iters >= 0):
+            raise ConfigError(f"SolverSettings: feasibility_tol must be > 0 (m; inf: off) and feasibility_iters "
+                              f">= 0, got {self.feasibility_tol}, {self.feasibility_iters}")
 
 
 @dataclass(frozen=True)
@@ -91,7 +113,7 @@ class FrameResult:
         q: (nq,) the solved configuration.
         cost: mean squared residual row at ``q`` (after the last step).
         flags: OR of the step flags (1 QP fallback, 2 trust region hit, 4 constraint relaxed).
-        iterations: Gauss-Newton iterations run.
+        iterations: steps taken (Gauss-Newton, then any back inside the rows: ``feasibility_tol``).
         solves: QP solves spent.
     """
 
@@ -196,12 +218,46 @@ class FrameSolver:
             # |change| and not decrease: a step that restores feasibility may raise the cost
             small_gain = abs(cost - new_cost) < self.settings.cost_tol * max(cost, 1e-300)
             q, cost = q_next, new_cost
+            if res.flags & FLAG_TRUST_REGION:
+                # a long step: rows cached at the frame's first iterate (shifted linearly since)
+                # miss the pairs it brought within the threshold (Talos CMU 131_01 frame 57: three
+                # 0.4 rad steps ended 109 mm inside an arm-torso pair); read them again at q
+                _reset(constraints)
             if small_step or small_gain:
                 if _held(constraints, self.data, self.settings.hold_tol):
                     break
                 # going on for the held feet: rows cached at the frame's first iterate (shifted
                 # linearly since) are re-read here, after a step long enough to drag a foot
-                for c in constraints:
-                    if hasattr(c, "reset"):
-                        c.reset()
+                _reset(constraints)
+        restored, kin = 0, lin.kin
+        while restored < self.settings.feasibility_iters and self._outside(q, constraints, kin):
+            # the smallest step back inside the rows read at q: more Gauss-Newton steps on the
+            # frame's own residuals moved it on (iCub CMU 131_03: 0.98 rad) into other contacts
+            keep = VelocitySmoothness(np.array(q, dtype=float, copy=True))
+            q, res, _ = self.step(q, [keep], constraints, None, self.linearise(q, [keep]))
+            flags |= res.flags
+            solves += res.solves
+            done += 1
+            restored += 1
+            kin = self.kinematics(q, points) if points is not None else None
+        if restored:
+            lin = self.linearise(q, residuals, points)
+            cost = lin.cost
         return FrameResult(q, cost, flags, done, solves)
+
+    def _outside(self, q: np.ndarray, constraints: Sequence[ConstraintBlock], kin: PointKinematics | None) -> bool:
+        """Whether a block without ``violation`` (those are held by ``hold_tol``) has rows violated by
+        more than ``feasibility_tol`` at ``q`` itself.  A block that caches its rows (``reset``) is
+        made to read them at ``q``: the next iteration, or the next frame warm-started at ``q``,
+        then reuses them instead of shifting stale ones."""
+        tol = self.settings.feasibility_tol
+        if tol == float("inf"):
+            return False
+        zero = np.zeros(self.model.nv)
+        worst = 0.0
+        for c in constraints:
+            if hasattr(c, "violation"):
+                continue
+            _reset([c])
+            worst = max(worst, c.rows(self.model, self.data, q, kin).violation(zero))
+        return worst > tol
