@@ -366,3 +366,38 @@ def test_contact_lock_holds_a_creeping_foot_and_keeps_the_hard_rows(scene, seque
         Qc[:, 0] += creep * np.arange(n)
         _, mask = rt.lock_contacts(Qc, held, np.arange(n), fps)
         assert (mask[1:] == resolved).all() and not mask[0]
+
+
+def test_the_pass_records_the_self_gaps_the_filter_rows_would_ask_coal_for(scene):
+    """A sequential pass reads each frame's collision rows at its solved q (the feasibility test)
+    and records the self pairs within the keep band there (SelfGaps); filter_rows uses them where
+    its q is that q, and asks coal again where it is not."""
+    from umr_pin.retarget.collision import self_distances
+    from umr_pin.retarget.retargeter import SelfGaps
+
+    band = 0.05  # the rows' collision threshold: most pairs the rows have are within it
+    settings = RetargetSettings(postprocess=PostprocessSettings(filter_keep_band=band))
+    rt = Retargeter(scene.robot, scene.corr, settings, collision_set=scene.cs, floor_hull=scene.hull)
+    ids = np.arange(12)
+    tmap = rt.target_map(scene.motion)
+    tmap.set_centre(scene.motion.vertices(ids[:1])[0])
+    p = rt._pass(scene.motion, tmap, ids, False, False)
+    margin, n_pairs = rt.settings.constraints.self_margin, 0
+    assert p.self_gaps[0] is None  # the first frame's plain blocks keep no rows
+    for t in range(1, len(ids)):
+        g = p.self_gaps[t]
+        np.testing.assert_array_equal(g.q, p.qpos[t])
+        D = self_distances(rt.collision_set, p.qpos[t], margin + band)
+        np.testing.assert_allclose(np.sort(g.gaps), np.sort(D.phi - margin), atol=1e-6)  # coal: ~1e-7
+        n_pairs += len(g.gaps)
+    assert n_pairs >= len(ids)  # the test reads pairs, not empty sets
+    asked = rt.filter_rows(p.qpos, p.held)
+    kept = rt.filter_rows(p.qpos, p.held, self_gaps=p.self_gaps)
+    assert [len(r.r) for r in kept] == [len(r.r) for r in asked]
+    for a, b in zip(asked, kept):
+        np.testing.assert_allclose(np.sort(a.r), np.sort(b.r), atol=1e-3)  # sqrt(1e5) x 1e-6 m
+    # gaps read at another q are not used
+    moved = [None if g is None else SelfGaps(g.q + 1e-3, g.gaps - 1.0, g.A) for g in p.self_gaps]
+    again = rt.filter_rows(p.qpos, p.held, self_gaps=moved)
+    for a, b in zip(asked, again):
+        np.testing.assert_allclose(np.sort(a.r), np.sort(b.r), atol=1e-3)

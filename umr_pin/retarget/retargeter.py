@@ -99,6 +99,22 @@ class HeldSet:
 
 
 @dataclass(frozen=True)
+class SelfGaps:
+    """The self-collision pairs within the filter's keep band at one frame's solved q, as the
+    pass's feasibility test read them there (:meth:`Retargeter.filter_rows` reuses them).
+
+    Attributes:
+        q: (nq,) the configuration they were read at.
+        gaps: (k,) phi - self margin (m), below ``postprocess.filter_keep_band``.
+        A: (k, nv) their rows d phi / d dq.
+    """
+
+    q: np.ndarray
+    gaps: np.ndarray
+    A: np.ndarray
+
+
+@dataclass(frozen=True)
 class PassResult:
     """One pass over the frames (in frame order, whatever the pass direction).
 
@@ -109,6 +125,8 @@ class PassResult:
         iterations: (T,) Gauss-Newton iterations run per frame.
         held: (T,) per frame the :class:`HeldSet` whose no-slip rows the frame's QP had (empty
             arrays where none): the filter's rows and the contact lock hold the same points.
+        self_gaps: (T,) per frame its :class:`SelfGaps` (``None`` where the pass did not read
+            the rows at the solved q).
     """
 
     qpos: np.ndarray
@@ -116,6 +134,7 @@ class PassResult:
     flags: np.ndarray
     iterations: np.ndarray
     held: list[HeldSet | np.ndarray]
+    self_gaps: list[SelfGaps | None]
 
 
 class _PassState:
@@ -130,6 +149,7 @@ class _PassState:
         self.prev_targets: np.ndarray | None = None      # (K, 3) point targets of the last solved frame
         self.prev_time: float | None = None              # its time (s)
         self.held: HeldSet | np.ndarray = np.zeros(0, dtype=np.int64)  # the last frame's no-slip points
+        self.self_gaps: SelfGaps | None = None  # the last frame's self pairs near their bound
 
 
 #: Hull corners of a link with anchored points lower than this above the floor (m) are held too.
@@ -248,6 +268,10 @@ class _OncePerFrame:
     def reset(self) -> None:
         self._at = None
 
+    def rows_at(self, q: np.ndarray) -> ConstraintRows | None:
+        """The rows if they were read at ``q`` exactly (not shifted), else ``None``."""
+        return self._at[1] if self._at is not None and np.array_equal(self._at[0], q) else None
+
     def start(self, q: np.ndarray) -> None:
         """Begin a frame warm-started at ``q``: keep the rows only if they were read at ``q`` exactly."""
         if self._at is not None and not np.array_equal(self._at[0], q):
@@ -358,6 +382,7 @@ class Retargeter:
         self.collision_set = None
         self.constraints = self._constraints(collision_set)
         self._cached_constraints = [_OncePerFrame(c) for c in self.constraints]
+        self._cached_self = next((c for c in self._cached_constraints if isinstance(c.block, SelfCollision)), None)
         # robot-side pelvis: hips points of the correspondence (all points when unsegmented)
         seg = np.asarray(corr.segments, dtype=np.int64)
         hips = seg == INDEX["hips"]
@@ -480,7 +505,19 @@ class Retargeter:
             state.anchors.update(gm.anchor_index, kin.positions[gm.anchor_index], target_p[gm.anchor_index],
                                  gm.anchor_heights)
         state.q_prev2, state.q_prev = state.q_prev, res.q
+        state.self_gaps = self._self_gaps(res.q)
         return res
+
+    def _self_gaps(self, q: np.ndarray) -> SelfGaps | None:
+        """The :class:`SelfGaps` at ``q`` from the self-collision rows read there (the solver's
+        feasibility test reads them at a frame's last iterate), or ``None``."""
+        pp = self.settings.postprocess
+        r = self._cached_self.rows_at(q) if self._cached_self is not None else None
+        if r is None or not (pp.filter and pp.filter_keep_cost > 0):
+            return None
+        gaps = -r.lower  # the rows are A dq >= margin - phi
+        near = gaps < pp.filter_keep_band
+        return SelfGaps(np.array(q, dtype=float, copy=True), gaps[near], r.A[near])
 
     def _no_slip(self, data: pin.Data, anchored: np.ndarray, start: np.ndarray, tol: float) -> list:
         """The :class:`NoSlipRows` of a frame: the anchored correspondence points, and on each of their
@@ -524,7 +561,7 @@ class Retargeter:
         does not steer the bidirectional selection."""
         log.warning("a source frame is invalid or has non-finite vertices; holding the previous pose (flag 1)")
         q = self._tpose.copy() if state.q_prev is None else state.q_prev.copy()
-        state.held = np.zeros(0, dtype=np.int64)
+        state.held, state.self_gaps = np.zeros(0, dtype=np.int64), None
         if state.q_prev is not None:
             state.q_prev2, state.q_prev = state.q_prev, q
         return FrameResult(q, 0.0, FLAG_FALLBACK, 0, 0)
@@ -537,6 +574,7 @@ class Retargeter:
         cost, flags, iters = np.empty(T), np.zeros(T, dtype=np.int64), np.zeros(T, dtype=np.int64)
         state = _PassState(self)
         held: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * T
+        gaps: list[SelfGaps | None] = [None] * T
         fps = float(motion.fps)
         valid = None if getattr(motion, "valid", None) is None else np.asarray(motion.valid, dtype=bool)
         cs = self.settings.targets.chunk_size
@@ -550,13 +588,13 @@ class Retargeter:
                 else:
                     r = self._frame(state, tg, k, int(ids[row]), int(ids[row]) / fps)
                 Q[row], cost[row], flags[row], iters[row] = r.q, r.cost, r.flags, r.iterations
-                held[row] = state.held
+                held[row], gaps[row] = state.held, state.self_gaps
             done += len(rows)
             if progress:
                 el = time.perf_counter() - t0
                 log.info("%s pass: %d/%d frames (%.0f fps)", "backward" if reverse else "forward", done, T,
                          done / max(el, 1e-9))
-        return PassResult(Q, cost, flags, iters, held)
+        return PassResult(Q, cost, flags, iters, held, gaps)
 
     # --------------------------------------------------------------------------- post-processing
     def violations(self, q: np.ndarray, frame_id: int | None = None) -> float:
@@ -617,7 +655,7 @@ class Retargeter:
         return out, mask
 
     def filter_rows(self, qpos: np.ndarray, held: list[np.ndarray], start: int = 0,
-                    stop: int | None = None) -> list[FrameRows]:
+                    stop: int | None = None, self_gaps: list[SelfGaps | None] | None = None) -> list[FrameRows]:
         """The point rows (:class:`~umr_pin.retarget.filter.FrameRows`) of the frames
         ``start <= t < stop`` (default: all) that keep the filter from moving the feet and from
         undoing the hard rows, linearised at the passes' trajectory ``qpos`` (T, nq).
@@ -638,6 +676,8 @@ class Retargeter:
           a flat sole's witness point is any point of its face, the one coal returns jumps with a
           last-bit change of the pose, and as a kept row it changed the answer from run to run
           (7.5e-7 rad on the test scene); the hull corners' heights hold the same soles.
+          ``self_gaps`` (T,): the pass's :class:`SelfGaps`, used where read at ``qpos[t]`` itself
+          instead of asking coal again (0.55 ms a G1 frame).
 
         Why: the filter smooths every column alone, and each joint's small change moves a planted
         foot (G1, CMU 131_01: planted sliding 2.8 cm/s before the filter, 4.3 after), which the
@@ -671,10 +711,16 @@ class Retargeter:
                     idx, z = idx[pick], z[pick]
                 gaps = [z - cst.z_floor] if len(idx) else []
                 rows = [fp.evaluate(model, d, idx=idx, update=False).Jp[:, 2, :]] if len(idx) else []
-                D = self_distances(cs, qpos[t], cst.self_margin + band) if self_rows else None
-                if D is not None and len(D.phi):
-                    gaps.append(D.phi - cst.self_margin)
-                    rows.append(D.jacobians(model, d))  # the hard rows' d phi / d dq
+                kept = self_gaps[t] if self_rows and self_gaps is not None else None
+                if kept is not None and np.array_equal(kept.q, qpos[t]):
+                    if len(kept.gaps):
+                        gaps.append(kept.gaps)
+                        rows.append(kept.A)
+                elif self_rows:
+                    D = self_distances(cs, qpos[t], cst.self_margin + band)
+                    if len(D.phi):
+                        gaps.append(D.phi - cst.self_margin)
+                        rows.append(D.jacobians(model, d))  # the hard rows' d phi / d dq
                 if rows:
                     # kept where clear (gap >= 0), pushed back to the bound where the pass left it violated
                     out.append(FrameRows(t, sk * np.minimum(np.concatenate(gaps), 0.0), sk * np.vstack(rows)))
@@ -793,8 +839,12 @@ class Retargeter:
         else:
             Q, cost, flags = fwd.qpos, fwd.cost, fwd.flags
         if st.postprocess.filter and len(Q) > 3:
-            held = fwd.held if st.mode != "bidirectional" else held_in_time_order(fwd.held, bwd.held, dp.choice)
-            rows = (lambda a, b, Q=Q: self.filter_rows(Q, held, a, b)) if (
+            if st.mode != "bidirectional":
+                held, gaps = fwd.held, fwd.self_gaps
+            else:
+                held = held_in_time_order(fwd.held, bwd.held, dp.choice)
+                gaps = [f if c == 0 else b for f, b, c in zip(fwd.self_gaps, bwd.self_gaps, dp.choice)]
+            rows = (lambda a, b, Q=Q: self.filter_rows(Q, held, a, b, gaps)) if (
                 st.postprocess.filter_hold_cost > 0 or st.postprocess.filter_keep_cost > 0) else ()
             Q = filter_trajectory(self.model, Q, st.filter, self.limits, rows=rows)  # rows asked per window
             if st.postprocess.contact_lock:
