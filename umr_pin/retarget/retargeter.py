@@ -17,7 +17,10 @@ Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state
      q_init with z = z_floor; the first frame of a pass only seeds the anchors from its solution),
      self-contact pairs, velocity and acceleration smoothness over joints AND root; hard rows joint
      limits (box), the trust region, floor clearance of the lowest correspondence points and link
-     hull corners (:func:`link_hull_corners`) and of the CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin).
+     hull corners (:func:`link_hull_corners`) and of the CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin);
+  5. the frame's last iterate tested against its floor and collision rows read afresh there, and
+     beyond ``solver.feasibility_tol`` the smallest step back inside them (those rows are the next
+     frame's warm-start rows; the self pairs near their bound are kept for the filter rows).
 
 Bidirectional mode merges both passes with the Viterbi selection of :mod:`.dp` over the frame costs
 measured AFTER each frame's last step (continuity over joints and root).  Then the LQR filter
