@@ -125,7 +125,7 @@ class PassResult:
         qpos: (T, nq) configurations.
         cost: (T,) mean squared residual row after each frame's last step.
         flags: (T,) int step flags.
-        iterations: (T,) Gauss-Newton iterations run per frame.
+        iterations: (T,) steps taken per frame (Gauss-Newton, then any back inside the rows).
         held: (T,) per frame the :class:`HeldSet` whose no-slip rows the frame's QP had (empty
             arrays where none): the filter's rows and the contact lock hold the same points.
         self_gaps: (T,) per frame its :class:`SelfGaps` (``None`` where the pass did not read

@@ -299,7 +299,7 @@ def _default_solver() -> SolverSettings:
     # the QP's duality-gap test, 0.98 mm at most (134 beyond 0.5 mm), 1.65 instead of 1.64 steps a
     # frame; the final trajectory as good or better: projected frames 6.9 -> 3.1 a clip, source
     # contacts kept 97.8 -> 98.1 %, planted sliding demo 0.21 -> 0.24 and CMU 1.89 -> 1.85 cm/s,
-    # the same jerk and fidelity.
+    # the same jerk and mean fidelity (iCub's CMU clips 2-4 % worse, Talos and Romeo 1-3 % better).
     return SolverSettings(iters=3, first_iters=15, step_tol=1e-4, cost_tol=3e-2, hold_tol=1e-3,
                           feasibility_tol=1e-3, feasibility_iters=2, qp=QPSettings())
 
