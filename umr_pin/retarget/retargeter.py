@@ -494,8 +494,9 @@ class Retargeter:
             constraints = self.constraints
         else:
             constraints = self._cached_constraints
+            q_start = self.limits.clamp(self.model, q_init)  # the solver's first iterate
             for block in constraints:
-                block.start(self.limits.clamp(self.model, q_init))
+                block.start(q_start)
         if no_slip is not None:  # last: over max_rows the QP drops rows from the end, floor and
             constraints = [*constraints, *no_slip]  # collision rows go first
         env = self._scene_terms
