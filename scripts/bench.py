@@ -68,8 +68,11 @@ def machine() -> dict:
     """CPU model, cores, load, Python and library versions, BLAS thread variables, git commit."""
     import coal
     import pinocchio
-    import proxsuite
     import torch
+
+    from umr_pin.retarget import proxsuite_build, qp  # noqa: F401  (qp loads ProxSuite's build first)
+
+    import proxsuite
 
     cpu = "unknown"
     try:
@@ -89,7 +92,8 @@ def machine() -> dict:
     return {"cpu": cpu, "cores": os.cpu_count(), "cores_available": len(os.sched_getaffinity(0)),
             "load_average": [round(x, 2) for x in os.getloadavg()], "python": platform.python_version(),
             "numpy": np.__version__, "torch": torch.__version__, "pinocchio": pinocchio.__version__,
-            "proxsuite": getattr(proxsuite, "__version__", "unknown"), "coal": getattr(coal, "__version__", "unknown"),
+            "proxsuite": getattr(proxsuite, "__version__", "unknown"),
+            "proxsuite_build": proxsuite_build.loaded_build(), "coal": getattr(coal, "__version__", "unknown"),
             "env": {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")},
             "git_commit": git("rev-parse", "HEAD"), "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
@@ -326,7 +330,7 @@ def markdown(res: dict) -> str:
              (f"- CPU: {m['cpu']}, {m['cores']} cores ({m['cores_available']} available), load {m['load_average']} "
               f"at start (the machine is shared)"),
              (f"- Python {m['python']}, numpy {m['numpy']}, torch {m['torch']}, pinocchio {m['pinocchio']}, "
-              f"proxsuite {m['proxsuite']}, coal {m['coal']}; threads {m['env']}"),
+              f"proxsuite {m['proxsuite']} ({m.get('proxsuite_build', 'unknown')}), coal {m['coal']}; threads {m['env']}"),
              f"- wall time of this report: {res.get('seconds', 0):.0f} s", "",
              "## Speed, memory, batch", "", "| measurement | value | unit | target | verdict |", "|---|---|---|---|---|"]
     for name, v, unit, op, target, ceiling in headline(res):

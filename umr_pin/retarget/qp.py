@@ -50,10 +50,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from proxsuite import proxqp
 
 from umr_pin.errors import ConfigError, InputError
+from umr_pin.retarget import proxsuite_build
 from umr_pin.retarget.constraints import ConstraintRows
+
+proxqp = proxsuite_build.load()  # its portable build: bitwise repeatable solves (see that module)
 
 log = logging.getLogger(__name__)
 
