@@ -43,14 +43,12 @@ def test_stride_and_fps_resample(small_g1_correspondence, tmp_path):
                  "--stride", "3", "--fps", "20", "--quiet", "--out", str(out2)]) == 0
     res2 = RetargetResult.load(out2)
     assert res2.fps == pytest.approx(20.0) and len(res2.qpos) == 15
-    # resampled frames at the original sample times are the solved ones.  Two solves of the same frames
-    # agree to ~1e-4 rad on these few frames (~1e-3 over a long clip), not bit for bit
-    # (docs/architecture.md, "Non-determinism"), so the exact
-    # identity is checked on the resampling itself and the CLI result against the plain one
+    # resampled frames at the original sample times are the solved ones (two solves of the same
+    # frames agree bit for bit: docs/architecture.md, "Repeatability")
     from umr_pin.pipeline import resample_result
 
     np.testing.assert_allclose(resample_result(res, 20.0).qpos[::2], res.qpos, atol=1e-12)
-    np.testing.assert_allclose(res2.qpos[::2], res.qpos, atol=1e-3)
+    np.testing.assert_allclose(res2.qpos[::2], res.qpos, rtol=0, atol=1e-12)
     # and the frames between them are the joint-space midpoints
     np.testing.assert_allclose(res2.qpos[1::2, 7:], 0.5 * (res2.qpos[:-1:2, 7:] + res2.qpos[2::2, 7:]), atol=1e-12)
 

@@ -53,9 +53,7 @@ def test_retarget_scene_options(small_g1_correspondence, feet_box, tmp_path):
     rows = np.tile([60.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0], (n_frames, 1))
     np.savetxt(poses, rows, delimiter=",", header="px,py,pz,qx,qy,qz,qw")
     q_far = _retarget(corr, tmp_path / "far.npz", "--scene", far, "--object", far, "--object-poses", str(poses))
-    # (two solves of a few frames agree to ~1e-4 rad, not bit for bit: docs/architecture.md,
-    # "Non-determinism")
-    np.testing.assert_allclose(q_far, free, atol=5e-4)
+    np.testing.assert_array_equal(q_far, free)
     # a box around the feet changes the result
     near = _box(tmp_path / "near.obj", lo, hi)
     q_near = _retarget(corr, tmp_path / "near.npz", "--scene", near)

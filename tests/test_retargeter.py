@@ -89,11 +89,10 @@ def test_same_output_twice_and_round_trip(scene, sequential, tmp_path):
     _, res = sequential
     again = Retargeter(scene.robot, scene.corr, RetargetSettings(), collision_set=scene.cs, floor_hull=scene.hull).run(
         scene.motion, progress=False)
-    # equal up to BLAS summation order (alignment-dependent kernels differ in the last bit), and
-    # what that does to the filter's self-collision rows: a witness point of two near-parallel
-    # faces jumps across the face with a last-bit change of the pose (measured 7.5e-7 rad here)
-    assert np.allclose(res.qpos, again.qpos, rtol=0, atol=1e-5)
-    assert np.allclose(res.frame_cost, again.frame_cost, rtol=1e-8, atol=1e-14)
+    # bit for bit: ProxSuite's portable build (umr_pin/retarget/proxsuite_build.py); with its
+    # AVX-512 build two Retargeters in one process differed by up to 7.5e-7 rad here
+    assert np.array_equal(res.qpos, again.qpos)
+    assert np.array_equal(res.frame_cost, again.frame_cost) and np.array_equal(res.frame_flags, again.frame_flags)
     loaded = RetargetResult.load(res.save(tmp_path / "r.npz"))
     assert np.array_equal(loaded.qpos, res.qpos) and loaded.settings_json == res.settings_json
     assert np.array_equal(loaded.frame_flags, res.frame_flags)

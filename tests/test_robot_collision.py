@@ -229,3 +229,21 @@ def test_update_replaces_only_for_a_new_configuration(g1, rng):
     cs.update(q)
     check(q)
     assert not np.allclose(cs.world_spheres()[0], spheres)
+
+
+def test_reset_forgets_the_earlier_queries(g1, rng):
+    """After reset() a set answers as a new one, bit for bit, whatever it answered before (coal
+    warm-starts each pair's support search from its last query: without the reset the same
+    distances came out up to 6e-7 m and the witness points up to 1 cm different)."""
+    qs = [_random_q(g1, rng, spread=0.3) for _ in range(12)]
+    fresh = [CollisionSet(g1) for _ in qs]
+    want = [(cs.self_distances(q, 0.05), cs.floor_distances(q)) for cs, q in zip(fresh, qs)]
+    used = CollisionSet(g1)
+    for q in reversed(qs):  # another history
+        used.self_distances(q, 0.05)
+        used.floor_distances(q)
+    for q, (s_ref, f_ref) in zip(qs, want):
+        used.reset()
+        s, f = used.self_distances(q, 0.05), used.floor_distances(q)
+        for a, b in zip(s + f, s_ref + f_ref):
+            assert np.array_equal(a, b)

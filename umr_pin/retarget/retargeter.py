@@ -419,6 +419,16 @@ class Retargeter:
                 out.append(SelfCollision(cs, c.self_margin, c.collision_threshold, c.collision_max_rows))
         return out
 
+    def _forget_queries(self) -> None:
+        """Start a clip or stream as a new Retargeter would: coal's per-pair warm starts and the
+        rows kept from the last frame solved are dropped (:meth:`CollisionSet.reset`), so that a
+        result does not depend on what this Retargeter, or another one sharing its collision
+        set, solved before."""
+        if self.collision_set is not None:
+            self.collision_set.reset()
+        for block in self._cached_constraints:
+            block.reset()
+
     def target_map(self, motion) -> TargetMap:
         """The :class:`TargetMap` of the selected points on ``motion``'s template."""
         t = self.settings.targets
@@ -828,6 +838,7 @@ class Retargeter:
             self._scene_terms = SceneTerms(self.scene, float(self.corr.scale), tmap.centre, self.collision_set,
                                            self.points, self.environment or EnvironmentSettings())
         scene_extras = {} if self.scene is None else {"scene_centre": np.asarray(tmap.centre, dtype=float)}
+        self._forget_queries()
         fwd = self._pass(motion, tmap, ids, False, progress, vids)
         extras: dict[str, np.ndarray] = {"iterations": fwd.iterations, **scene_extras}
         if st.mode == "bidirectional":
@@ -878,6 +889,7 @@ class Retargeter:
         t = self.settings.targets
         tmap = TargetMap.from_correspondence(self.corr, faces, template, self.selection.index,
                                              t.normal_mode, t.scale_about)
+        self._forget_queries()
         self._stream = (tmap, _PassState(self), None if fps is None else float(fps))
         self._streamed = 0
 

@@ -212,31 +212,14 @@ class CollisionSet:
         self._pair_offset = n
         for a, b in candidates:
             self.geometry_model.addCollisionPair(pin.CollisionPair(int(a), int(b)))
-        self.geometry_data = pin.GeometryData(self.geometry_model)
-        for req in self.geometry_data.distanceRequests:
-            req.enable_signed_distance = True
         self._pin_data = model.createData()
-        self._q: np.ndarray | None = None  # the configuration of the last placement update
-        self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
-        self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
+        self.reset()
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
         self._pair_a, self._pair_b = self.pairs[:, 0].copy(), self.pairs[:, 1].copy()
         self._pair_r = self._radii[self._pair_a] + self._radii[self._pair_b]
         self._pair_index = self._pair_offset + np.flatnonzero(keep)
-        # self pairs are evaluated in C++ by pin.computeDistances over the active pairs only; the
-        # active set follows the bounding-sphere filter and is toggled incrementally between calls
-        self.geometry_data.deactivateAllCollisionPairs()
-        self._active = np.zeros(len(self.pairs), dtype=bool)
-        # per pair: its last computed distance and both objects' world placements then (the
-        # distance bound of self_distances); -inf = never computed
-        m = len(self.pairs)
-        self._last_phi = np.full(m, -np.inf)
-        self._last_R = np.tile(np.eye(3), (m, 2, 1, 1))
-        self._last_c = np.zeros((m, 2, 3))
-        # references into geometry_data.distanceResults (they follow every recomputation); indexing
-        # the std::vector from Python costs more than the distance itself
-        self._results = list(self.geometry_data.distanceResults)
+        self.reset()
         log.info("%s collision set: %d objects (%d hulls), %d self pairs checked, %d excluded",
                  robot.id, n, sum(o.kind == "hull" for o in self.objects), len(self.pairs), len(self.excluded))
 
@@ -280,6 +263,38 @@ class CollisionSet:
         return keep
 
     # ---------------------------------------------------------------------------------------- queries
+    def reset(self) -> None:
+        """Forget every earlier query: the state of a set just built.
+
+        coal warm-starts each pair's support-point search from that pair's previous query, so a
+        distance depends on the queries before it: at the same pose, a set that had answered 30
+        other poses gave distances up to 6e-7 m and witness points up to 1 cm (on flat faces) off
+        a new set's.  :class:`~umr_pin.retarget.retargeter.Retargeter` resets its set at the start of
+        every clip, so that a clip's result does not depend on the clips solved before it (a
+        batch worker reuses one set per robot).  Costs a new ``pin.GeometryData``.
+        """
+        self.geometry_data = pin.GeometryData(self.geometry_model)
+        for req in self.geometry_data.distanceRequests:
+            req.enable_signed_distance = True
+        self._q: np.ndarray | None = None  # the configuration of the last placement update
+        self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
+        self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
+        # references into geometry_data.distanceResults (they follow every recomputation); indexing
+        # the std::vector from Python costs more than the distance itself
+        self._results = list(self.geometry_data.distanceResults)
+        if not hasattr(self, "pairs"):  # inside __init__, before the reference filter chose them
+            return
+        # self pairs are evaluated in C++ by pin.computeDistances over the active pairs only; the
+        # active set follows the bounding-sphere filter and is toggled incrementally between calls
+        self.geometry_data.deactivateAllCollisionPairs()
+        self._active = np.zeros(len(self.pairs), dtype=bool)
+        # per pair: its last computed distance and both objects' world placements then (the
+        # distance bound of self_distances); -inf = never computed
+        m = len(self.pairs)
+        self._last_phi = np.full(m, -np.inf)
+        self._last_R = np.tile(np.eye(3), (m, 2, 1, 1))
+        self._last_c = np.zeros((m, 2, 3))
+
     def update(self, q: np.ndarray) -> None:
         """Place every object at configuration ``q`` (nq,) (forward kinematics included); a no-op
         when the last update had the same ``q`` (a linearisation's floor and self rows both ask)."""
