@@ -39,7 +39,7 @@ two-sided is decided by :class:`~umr_pin.retarget.self_contact.SelfContactPairs`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -58,6 +58,8 @@ class GroundMap:
         anchor_index: (A,) anchored (planted) points, lowest first.
         anchor_strength: (A,) their strengths.
         anchor_heights: (A,) their target heights h_tgt (m; z_f for the points snapped to the floor).
+        low_index: the points that pass the anchors' height tests, slow or not, lowest first (the
+            candidates of :mod:`umr_pin.retarget.pivot`).
     """
 
     index: np.ndarray
@@ -66,6 +68,7 @@ class GroundMap:
     anchor_index: np.ndarray
     anchor_strength: np.ndarray
     anchor_heights: np.ndarray
+    low_index: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def ground_map(z: np.ndarray, z_min: float, settings: ContactSettings | None = None,
@@ -83,13 +86,14 @@ def ground_map(z: np.ndarray, z_min: float, settings: ContactSettings | None = N
     order = np.lexsort((np.arange(len(z)), h_rel))  # lowest first, ties by index
     contact = order[h[order] <= settings.tau][: settings.max_ground]
     if settings.anchors:
-        planted = ((h == 0.0) | (h_rel <= settings.anchor_height)) & (h <= settings.tau)
-        if speed is not None:
-            planted &= np.asarray(speed, dtype=float) <= settings.anchor_speed
+        low = ((h == 0.0) | (h_rel <= settings.anchor_height)) & (h <= settings.tau)
+        planted = low & (np.asarray(speed, dtype=float) <= settings.anchor_speed) if speed is not None else low
         anchor = order[planted[order]][: settings.max_ground]
+        low_index = order[low[order]][: settings.max_ground]
     else:
-        anchor = np.zeros(0, np.int64)
-    return GroundMap(contact, h[contact] + z_floor, s_all[contact], anchor, s_all[anchor], h[anchor] + z_floor)
+        anchor = low_index = np.zeros(0, np.int64)
+    return GroundMap(contact, h[contact] + z_floor, s_all[contact], anchor, s_all[anchor], h[anchor] + z_floor,
+                     low_index)
 
 
 @dataclass(frozen=True)

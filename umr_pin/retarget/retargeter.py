@@ -18,6 +18,8 @@ Per frame t of a pass (forward 0 -> T-1, or backward T-1 -> 0 with its own state
      self-contact pairs, velocity and acceleration smoothness over joints AND root; hard rows joint
      limits (box), the trust region, floor clearance of the lowest correspondence points and link
      hull corners (:func:`link_hull_corners`) and of the CollisionSet objects, and self-collision of non-adjacent CollisionSet pairs (margin);
+     no-slip rows on the anchored points, their links' floor-touching hull corners, and the pivot
+     of a planted link none of whose points is slow (:mod:`.pivot`, :meth:`Retargeter._pivots`);
   5. the frame's last iterate tested against its floor and collision rows read afresh there, and
      beyond ``solver.feasibility_tol`` the smallest step back inside them (those rows are the next
      frame's warm-start rows; the self pairs near their bound are kept for the filter rows).
@@ -66,6 +68,7 @@ from umr_pin.retarget.contacts import SelfContactMapper, ground_map
 from umr_pin.retarget.dp import merge_bidirectional
 from umr_pin.retarget.filter import FrameRows, filter_trajectory
 from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact, NoSlipRows
+from umr_pin.retarget.pivot import MIN_POINTS, affine_2d, source_pivot
 from umr_pin.retarget.points import BoundPoints
 from umr_pin.retarget.qp import FLAG_FALLBACK
 from umr_pin.retarget.selection import Selection, segment_costs, select_points
@@ -92,13 +95,16 @@ class HeldSet:
         points: (K,) indices into the selected points (``Retargeter.points``).
         corners: (L,) indices into the floor points (``Retargeter.floor_points``): the hull corners
             of those links that touched the floor.
+        pivots: the floor points that planted links without an anchor turned about
+            (:meth:`Retargeter._pivots`), bound to their links; ``None``: none.
     """
 
     points: np.ndarray
     corners: np.ndarray
+    pivots: BoundPoints | None = None
 
     def __len__(self) -> int:
-        return len(self.points) + len(self.corners)
+        return len(self.points) + len(self.corners) + (0 if self.pivots is None else len(self.pivots.joint_ids))
 
 
 @dataclass(frozen=True)
@@ -469,9 +475,10 @@ class Retargeter:
             blocks.append(NormalTracking(pts, self._idx_n, target_n[self._idx_n],
                                          self.selection.normal_cost[self._idx_n]))
         speed = dt = None
-        if state.prev_targets is not None and time_s is not None and time_s != state.prev_time:
+        prev_targets = state.prev_targets
+        if prev_targets is not None and time_s is not None and time_s != state.prev_time:
             dt = abs(time_s - state.prev_time)
-            speed = np.linalg.norm(target_p[:, :2] - state.prev_targets[:, :2], axis=1) / dt
+            speed = np.linalg.norm(target_p[:, :2] - prev_targets[:, :2], axis=1) / dt
         state.prev_targets, state.prev_time = target_p, time_s
         gm = ground_map(target_p[:, 2], float(tg.lowest[t]), c, st.constraints.z_floor, speed)
         if len(gm.index) and c.ground_cost > 0:
@@ -484,11 +491,19 @@ class Retargeter:
                                           target_p[gm.anchor_index], gm.anchor_heights)
             if len(gm.anchor_index) and c.anchor_cost > 0:
                 blocks.append(GroundAnchors(pts, gm.anchor_index, anchor, gm.anchor_strength ** 2, c.anchor_cost))
-            if len(gm.anchor_index) and c.no_slip and dt is not None:
-                no_slip = self._no_slip(state.solver.data, gm.anchor_index, kin0.positions[gm.anchor_index],
-                                        c.no_slip_speed * dt)
-                state.held = HeldSet(no_slip[0].index,
-                                     no_slip[1].index if len(no_slip) > 1 else np.zeros(0, dtype=np.int64))
+            if c.no_slip and dt is not None:
+                tol = c.no_slip_speed * dt
+                rows = self._no_slip(state.solver.data, gm.anchor_index, kin0.positions[gm.anchor_index],
+                                     tol) if len(gm.anchor_index) else []
+                none = np.zeros(0, dtype=np.int64)
+                points, corners = (rows[0].index if rows else none), (rows[1].index if len(rows) > 1 else none)
+                pivots = self._pivots(state.solver.data, gm, prev_targets, target_p, kin0.positions, dt) \
+                    if c.pivots else None
+                if pivots is not None:
+                    rows.append(NoSlipRows(pivots[0], np.arange(len(pivots[1])), pivots[1], tol, per_link=1))
+                if rows:
+                    no_slip = rows
+                    state.held = HeldSet(points, corners, None if pivots is None else pivots[0])
         if self.mapper.enabled and c.self_cost > 0:
             sc = self.mapper(target_p)
             if len(sc):
@@ -559,14 +574,51 @@ class Retargeter:
                                      room))
         return out
 
+    def _pivots(self, data: pin.Data, gm, prev: np.ndarray, targets: np.ndarray,
+                robot: np.ndarray, dt: float) -> tuple[BoundPoints, np.ndarray] | None:
+        """(points, (P, 3) world positions at the warm start) of the pivots of this frame: one per
+        link with points planted by height (``gm.low_index``) but none anchored, whose planted
+        targets turn about a floor point (:func:`~umr_pin.retarget.pivot.source_pivot`) that moves
+        slower than ``pivot_speed`` and lies within ``pivot_reach`` of them; ``None``: none.
+
+        ``prev`` / ``targets``: (K, 3) the selected points' targets at the previous and this frame;
+        ``robot``: (K, 3) their robot positions at the warm start, whose placements ``data`` holds.
+        """
+        c = self.settings.contacts
+        low = gm.low_index
+        if len(low) < MIN_POINTS:
+            return None
+        jl = self.points.joint_ids[low]
+        anchored = set(self.points.joint_ids[gm.anchor_index].tolist())
+        jids, local, world = [], [], []
+        for j in np.unique(jl).tolist():
+            idx = low[jl == j]
+            if j in anchored or len(idx) < MIN_POINTS:
+                continue
+            piv = source_pivot(prev[idx], targets[idx])
+            if piv is None or piv.step > c.pivot_speed * dt or piv.reach > c.pivot_reach:
+                continue
+            xy = affine_2d(prev[idx, :2], robot[idx, :2], piv.xy)
+            p = np.array([xy[0], xy[1], float(robot[idx, 2].min())])
+            M = data.oMi[j]
+            jids.append(j)
+            local.append(M.rotation.T @ (p - M.translation))
+            world.append(p)
+        if not jids:
+            return None
+        n = len(jids)
+        return BoundPoints(np.array(jids), np.array(local), np.tile([0.0, 0.0, -1.0], (n, 1))), np.array(world)
+
     def _held_rows(self, data: pin.Data, held: HeldSet | np.ndarray, tol: float) -> list:
         """The :class:`NoSlipRows` of a frame's held points around their positions in ``data``: a
         :class:`HeldSet` as the pass chose it, or anchored points (an index array) chosen here by
         :meth:`_no_slip` (0.24 ms a frame on G1, once per held frame in the pass)."""
         if not isinstance(held, HeldSet):
             return self._no_slip(data, held, self.points.positions(data, held), tol)
-        return [NoSlipRows(pts, idx, pts.positions(data, idx), tol, per_link=len(idx))
-                for pts, idx in ((self.points, held.points), (self.floor_points, held.corners)) if len(idx)]
+        sets = [(self.points, held.points), (self.floor_points, held.corners)]
+        if held.pivots is not None:
+            sets.append((held.pivots, np.arange(len(held.pivots.joint_ids))))
+        return [NoSlipRows(pts, idx, pts.positions(data, idx), tol, per_link=len(idx)) for pts, idx in sets if len(idx)]
 
     def _hold(self, state: _PassState) -> FrameResult:
         """A frame whose source is not finite (NaN / inf vertices) or that the source marks invalid

@@ -139,6 +139,15 @@ class ContactSettings:
         no_slip_speed: that bound (m/s): a held point moves at most ``no_slip_speed / fps``
             horizontally from the previous frame's pose.
         no_slip_points: at most this many held points per link (fewer when many links are held).
+        pivots: on a link with points planted by height but none slower than ``anchor_speed`` (a
+            foot turning on its ball), hold the floor point its planted points turn about
+            (:mod:`umr_pin.retarget.pivot`) with the no-slip rows (needs ``no_slip``; not in the
+            reference).  Measured, 7 robots x CMU 131_01 and 131_03: planted sliding 1.85 -> 1.31
+            cm/s mean (<= 1 cm/s on 5 of 14 clips, was 2), fidelity x1.004 (simple_humanoid CMU
+            131_03 +5 %), jerk p95 x1.02, contacts and clearances unchanged; the demo (no fast
+            turn) is the same bits.
+        pivot_speed: that point is held when it moves slower than this (m/s, scaled source).
+        pivot_reach: ... and lies within this distance (m, horizontal) of a planted point.
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
@@ -159,6 +168,9 @@ class ContactSettings:
     no_slip: bool = True
     no_slip_speed: float = 0.01
     no_slip_points: int = 4
+    pivots: bool = True
+    pivot_speed: float = 0.1
+    pivot_reach: float = 0.03
     self_contact: bool = True
     self_topk: int = 256
     self_rank_min: float = 0.1
@@ -166,7 +178,7 @@ class ContactSettings:
     touch_eps: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("anchor_speed", "anchor_drift"):
+        for name in ("anchor_speed", "anchor_drift", "pivot_speed"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"contacts.{name} must be > 0, got {getattr(self, name)}")
         for name in ("tau", "ground_cost", "anchor_cost", "self_cost"):
@@ -174,6 +186,8 @@ class ContactSettings:
                 raise ConfigError(f"contacts.{name} must be >= 0, got {getattr(self, name)}")
         if not self.tau > 0:
             raise ConfigError(f"contacts.tau must be > 0, got {self.tau}")
+        if not self.pivot_reach >= 0:
+            raise ConfigError(f"contacts.pivot_reach must be >= 0, got {self.pivot_reach}")
         if not (self.no_slip_speed >= 0 and self.no_slip_points >= 1):
             raise ConfigError(f"contacts.no_slip_speed must be >= 0 and no_slip_points >= 1, got "
                               f"{self.no_slip_speed}, {self.no_slip_points}")
