@@ -93,6 +93,29 @@ def registry_robot():
 
 
 @pytest.fixture(scope="session")
+def identity_correspondence():
+    """``identity_correspondence(robot)`` -> (surface, correspondence): the robot's own exterior
+    surface as the source template, every surface point its own partner (scale 1, unsegmented).
+    Only the attributes the Retargeter reads."""
+    from types import SimpleNamespace
+
+    from umr_pin.robot.surface import robot_surface
+
+    def make(robot):
+        surf = robot_surface(robot)
+        n = surf.n_points
+        corr = SimpleNamespace(
+            key="identity-test", n_points=n, human_faces=surf.face_ids, human_bary=surf.barycentric,
+            human_points=surf.points, segments=np.full(n, -1), robot_joint_ids=surf.joint_ids,
+            robot_links=surf.link_names, robot_local_points=surf.local_points,
+            robot_local_normals=surf.local_normals, robot_points=surf.points, robot_normals=surf.normals,
+            robot_tpose=robot.tpose, human_height=robot.height, robot_height=robot.height, scale=1.0)
+        return surf, corr
+
+    return make
+
+
+@pytest.fixture(scope="session")
 def small_g1_correspondence(tmp_path_factory):
     """(robot, path) of a small, quickly trained Stage I correspondence of the Anny template on G1.
 

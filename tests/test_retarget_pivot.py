@@ -82,18 +82,9 @@ def test_low_index_keeps_the_fast_planted_points():
 
 
 @pytest.fixture(scope="module")
-def g1_rt(registry_robot):
-    from umr_pin.robot.surface import robot_surface
-
+def g1_rt(registry_robot, identity_correspondence):
     robot = registry_robot("g1")
-    surf = robot_surface(robot)
-    n = surf.n_points
-    corr = SimpleNamespace(
-        key="identity-test", n_points=n, human_faces=surf.face_ids, human_bary=surf.barycentric,
-        human_points=surf.points, segments=np.full(n, -1), robot_joint_ids=surf.joint_ids,
-        robot_links=surf.link_names, robot_local_points=surf.local_points, robot_local_normals=surf.local_normals,
-        robot_points=surf.points, robot_normals=surf.normals, robot_tpose=robot.tpose,
-        human_height=robot.height, robot_height=robot.height, scale=1.0)
+    _, corr = identity_correspondence(robot)
     settings = RetargetSettings.from_dict({"constraints": {"floor_collision": False, "self_collision": False}})
     return robot, Retargeter(robot, corr, settings)
 

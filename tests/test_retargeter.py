@@ -20,19 +20,11 @@ T = 20
 
 
 @pytest.fixture(scope="module")
-def scene(registry_robot):
+def scene(registry_robot, identity_correspondence):
     from umr_pin.robot.collision import CollisionSet
-    from umr_pin.robot.surface import robot_surface
 
     robot = registry_robot("g1")
-    surf = robot_surface(robot)
-    n = surf.n_points
-    corr = SimpleNamespace(
-        key="identity-test", n_points=n, human_faces=surf.face_ids, human_bary=surf.barycentric,
-        human_points=surf.points, segments=np.full(n, -1), robot_joint_ids=surf.joint_ids,
-        robot_links=surf.link_names, robot_local_points=surf.local_points, robot_local_normals=surf.local_normals,
-        robot_points=surf.points, robot_normals=surf.normals, robot_tpose=robot.tpose,
-        human_height=robot.height, robot_height=robot.height, scale=1.0)
+    surf, corr = identity_correspondence(robot)
     # known smooth trajectory: every joint a sinusoid about the T-pose, root walking and turning
     rng = np.random.default_rng(0)
     nj = robot.nq - 7
