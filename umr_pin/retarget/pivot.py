@@ -32,8 +32,8 @@ from scipy.spatial.transform import Rotation
 
 #: Weight w of the pull towards the lowest point, against the squared motion per frame.  For a turn
 #: by theta about c the pivot is the blend (s c + w x_low) / (s + w), s = 2 - 2 cos theta: at 1e-2
-#: the centre of a 17-degree turn, but the lowest point for a slow one, where the robot's foot
-#: is on the floor.  Measured against 1e-6 (the centre itself, out to the toe tip), 7 robots x 2
+#: 90 % the centre for a 17-degree turn, 80 % the lowest point (where the robot's foot is on the
+#: floor) for a 3-degree one.  Measured against 1e-6 (the centre itself, out to the toe tip), 7 robots x 2
 #: CMU clips: planted sliding 1.31 vs 1.48 cm/s (1.85 without pivots), the same fidelity.
 PULL = 1e-2
 
