@@ -213,7 +213,7 @@ class CollisionSet:
         for a, b in candidates:
             self.geometry_model.addCollisionPair(pin.CollisionPair(int(a), int(b)))
         self._pin_data = model.createData()
-        self.reset()
+        self._new_geometry_data()
         keep = self._reference_filter(candidates, robot.tpose if q_reference is None else q_reference)
         self.pairs = candidates[keep].reshape(-1, 2)
         self._pair_a, self._pair_b = self.pairs[:, 0].copy(), self.pairs[:, 1].copy()
@@ -273,17 +273,7 @@ class CollisionSet:
         every clip, so that a clip's result does not depend on the clips solved before it (a
         batch worker reuses one set per robot).  Costs a new ``pin.GeometryData``.
         """
-        self.geometry_data = pin.GeometryData(self.geometry_model)
-        for req in self.geometry_data.distanceRequests:
-            req.enable_signed_distance = True
-        self._q: np.ndarray | None = None  # the configuration of the last placement update
-        self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
-        self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
-        # references into geometry_data.distanceResults (they follow every recomputation); indexing
-        # the std::vector from Python costs more than the distance itself
-        self._results = list(self.geometry_data.distanceResults)
-        if not hasattr(self, "pairs"):  # inside __init__, before the reference filter chose them
-            return
+        self._new_geometry_data()
         # self pairs are evaluated in C++ by pin.computeDistances over the active pairs only; the
         # active set follows the bounding-sphere filter and is toggled incrementally between calls
         self.geometry_data.deactivateAllCollisionPairs()
@@ -294,6 +284,19 @@ class CollisionSet:
         self._last_phi = np.full(m, -np.inf)
         self._last_R = np.tile(np.eye(3), (m, 2, 1, 1))
         self._last_c = np.zeros((m, 2, 3))
+
+    def _new_geometry_data(self) -> None:
+        """A new ``pin.GeometryData`` (coal's per-pair state with it), signed distances on, no
+        placement update on record."""
+        self.geometry_data = pin.GeometryData(self.geometry_model)
+        for req in self.geometry_data.distanceRequests:
+            req.enable_signed_distance = True
+        self._q: np.ndarray | None = None  # the configuration of the last placement update
+        self._spheres: np.ndarray | None = None  # world sphere centres of the last placement update
+        self._rotations: np.ndarray | None = None  # and the objects' joint rotations (n, 3, 3)
+        # references into geometry_data.distanceResults (they follow every recomputation); indexing
+        # the std::vector from Python costs more than the distance itself
+        self._results = list(self.geometry_data.distanceResults)
 
     def update(self, q: np.ndarray) -> None:
         """Place every object at configuration ``q`` (nq,) (forward kinematics included); a no-op
