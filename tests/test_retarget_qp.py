@@ -153,6 +153,30 @@ def test_working_set_adds_the_most_violated_rows_first(rng):
     assert abs(got.dq[10] - 1.0) < 1e-6
     assert max(n_in for _, n_in, _ in qp._solvers) == WORKING_SET_SIZES[1]  # 8 rows at most, no 128-row QP
 
+def test_next_working_set_starts_from_the_rows_that_carry_a_multiplier(monkeypatch):
+    """min 1/2 |dq - a|^2 + mu/2 |dq|^2 (free optimum p = a / (1 + mu)) under dq_11 <= p_11 - 0.1
+    (binding) and dq_10 + dq_11 <= p_10 + p_11 - 0.1: the free step violates both, the answer
+    (p_10, p_11 - 0.1) is at both bounds, and only the first pushes (the second's multiplier is 0,
+    as on the sole points of a foot that its no-slip rows hold): only the first starts the next
+    problem's working set."""
+    a = np.linspace(0.1, 0.5, NV)
+    p = a / (1.0 + 0.01)
+    A = np.zeros((2, NV))
+    A[0, 11] = A[1, 10] = A[1, 11] = 1.0
+    rows = [ConstraintRows(A, np.full(2, -np.inf), np.array([p[11] - 0.1, p[10] + p[11] - 0.1]), "floor",
+                           ids=np.array([3, 4]))]
+
+    def next_start() -> list[int]:
+        qp = StepQP(NV, settings=QPSettings(max_rows=8, trust_radius=np.inf))
+        got = qp.solve(-a, np.eye(NV), rows=rows)
+        np.testing.assert_allclose(got.dq, np.r_[p[:11], p[11] - 0.1, p[12:]], atol=1e-6)
+        return sorted((qp._ws_keys & 0xFFFFFFFF).tolist())  # the row ids
+
+    assert next_start() == [3]
+    monkeypatch.setattr("umr_pin.retarget.qp.WORKING_SET_MULTIPLIER", -1.0)  # every row at its bound
+    assert next_start() == [3, 4]
+
+
 def test_infeasible_rows_fall_back_to_slack(rng):
     r, J = problem(rng, scale=0.1)
     e0 = np.zeros((1, NV))

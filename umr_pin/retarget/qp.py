@@ -72,8 +72,11 @@ SLACK_PAD = 32
 #: Most rows a working-set round adds (the most violated ones; a few usually lift the rest).
 WORKING_SET_ADD = 8
 
-#: A working-set row this close to its bound (m or rad) at the solution starts the next problem's set.
+#: A working-set row this close to its bound (m or rad) at the solution starts the next problem's set
+#: if its multiplier is above WORKING_SET_MULTIPLIER times the largest one (a row at its bound that
+#: carries no force is not needed: the sole points of a foot held by its no-slip rows).
 WORKING_SET_NEAR = 1e-4
+WORKING_SET_MULTIPLIER = 1e-6
 
 #: Largest multiplier tolerated against an infinite bound, relative to the largest multiplier.
 DUAL_SIGN_TOL = 1e-6
@@ -221,6 +224,10 @@ class _Solver:
             self._fresh()
             x, status, ok = self._run(H, g, C, lo, up, lb, ub, True)
         return x, status, ok
+
+    def multipliers(self) -> np.ndarray:
+        """The inequality multipliers of the last solve (its rows, then the box), ProxSuite's signs."""
+        return np.asarray(self.qp.results.z, dtype=float)
 
     def _run(self, H, g, C, lo, up, lb, ub, precondition: bool,
              check_signs: bool = False) -> tuple[np.ndarray, str, bool]:
@@ -445,7 +452,14 @@ class StepQP:
         the multiplier sign check).  A planted foot's free step violates ~60 floor-point rows of
         which ~18 end active: adding all made 64- and 128-row QPs (0.5 and 1 ms per solve against
         0.1-0.3 ms for 8-32 rows); the 8 most violated at a time: 173 -> 103 such solves on the G1
-        demo, ProxSuite time 0.30 -> 0.24 s, 5-8 % more frames/s (interleaved runs).
+        demo, ProxSuite time 0.30 -> 0.24 s, 5-8 % more frames/s (interleaved runs).  The next
+        problem starts from the rows at their bound that carry a multiplier
+        (:data:`WORKING_SET_MULTIPLIER`): the sole points of a foot held by its no-slip rows are at
+        the floor with no force on them, and starting with all of them (a median of 46 rows, 34 of
+        them floor points) made 64-row solves of 20 ProxSuite iterations the common case; without
+        them the median is 18 rows, 13 iterations a solve, 965 solves instead of 687 and the time in
+        this loop 0.52-0.56 -> 0.41-0.43 s on the G1 demo (alternated runs; Talos CMU 131_01
+        1.05 -> 0.95 s).
         """
         tol = self.settings.eps_abs
         n = len(g)  # nv, or nv + slacks
@@ -461,7 +475,8 @@ class StepQP:
             Cw = np.zeros((m, n))
             low, upw = np.full(m, -np.inf), np.full(m, np.inf)
             Cw[:len(W)], low[:len(W)], upw[:len(W)] = C[W], lo[W], up[W]
-            x, status, ok = self._solver(n, m, box=lb is not None).solve(H, g, Cw, low, upw, lb, ub)
+            solver = self._solver(n, m, box=lb is not None)
+            x, status, ok = solver.solve(H, g, Cw, low, upw, lb, ub)
             if not ok:
                 return x, status, ok
             Cx = Cf @ x
@@ -476,6 +491,8 @@ class StepQP:
                 # the next problem starts from the rows active here (slack < WORKING_SET_NEAR)
                 cw = C[W] @ x
                 near = (cw - lo[W] < WORKING_SET_NEAR) | (up[W] - cw < WORKING_SET_NEAR)
+                z = np.abs(solver.multipliers()[:len(W)])
+                near &= z > WORKING_SET_MULTIPLIER * float(z.max(initial=0.0))
                 self._ws_hint, self._ws_keys = W, self._keys[W[near]]
                 return x, status, ok
             W = np.concatenate([W, bad])
