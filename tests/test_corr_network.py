@@ -23,14 +23,18 @@ def test_starts_at_the_template():
 
 
 def test_sparse_backward_equals_dense_max_pool_gradient():
+    """In float64: the two backwards sum in different orders, and in float32 one parameter
+    gradient of 8192 differed by 2.2e-4 relative on an AMD EPYC (none on the AVX-512 machine
+    before); in float64 they agree to ~1e-14."""
     torch.manual_seed(1)
     dense, _ = _model(sparse=False)
     sparse, _ = _model(sparse=True)
     sparse.load_state_dict(dense.state_dict())
     for m in (dense, sparse):  # a non-zero last layer so every parameter receives a gradient
         torch.nn.init.normal_(m.decoder[-1].weight, generator=torch.Generator().manual_seed(2))
-    x = torch.randn(2, 300, 3, generator=torch.Generator().manual_seed(3))
-    w = torch.randn(2, 64, 3, generator=torch.Generator().manual_seed(4))
+        m.double()
+    x = torch.randn(2, 300, 3, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    w = torch.randn(2, 64, 3, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
     grads = []
     for m in (dense, sparse):
         xi = x.clone().requires_grad_(True)
@@ -38,7 +42,7 @@ def test_sparse_backward_equals_dense_max_pool_gradient():
         (recon * w).sum().backward()
         grads.append([xi.grad] + [p.grad for p in m.parameters()])
     for a, b in zip(*grads):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(a, b, rtol=1e-9, atol=1e-12)
     assert grads[1][0].abs().sum(-1).gt(0).sum() <= 2 * 1024  # only winning points get a gradient
 
 
