@@ -6,8 +6,10 @@ import trimesh
 from umr_pin.correspondence.binding import (
     bind_to_mesh,
     interpolate,
+    WELD_TOLERANCE,
     point_labels,
     vertex_normals,
+    weld_groups,
 )
 from umr_pin.sampling import sample_surface
 
@@ -54,6 +56,26 @@ def test_weld_shares_normals_of_a_triangle_soup():
     np.testing.assert_allclose(welded, vertex_normals(m.vertices, m.faces)[m.faces.reshape(-1)], atol=1e-12)
     flat = vertex_normals(soup_v, soup_f, weld=False)
     np.testing.assert_allclose(flat, np.repeat(m.face_normals, 3, axis=0), atol=1e-12)
+
+
+def test_weld_groups_number_the_rounded_points_as_np_unique_does(rng):
+    """Exact copies share a label, copies ten tolerances away do not, copies within a tenth of it
+    mostly do (unless they round apart); the labels are np.unique's inverse of the rounded rows
+    (its lexicographic order), which the lexsort replaces."""
+    base = rng.uniform(-1.0, 1.0, size=(300, 3))
+    base[:40, 0] = base[40:80, 0]  # rows equal in the first column: the later columns decide
+    v = np.concatenate([base, base[:100], base[100:150] + 0.1 * WELD_TOLERANCE * rng.uniform(-1, 1, (50, 3)),
+                        base[150:200] + 10 * WELD_TOLERANCE])
+    perm = rng.permutation(500)
+    labels = np.empty(500, dtype=np.int64)
+    labels[perm] = weld_groups(v[perm])
+    key = np.round(v / WELD_TOLERANCE).astype(np.int64)
+    np.testing.assert_array_equal(labels[perm], np.unique(key[perm], axis=0, return_inverse=True)[1].reshape(-1))
+    np.testing.assert_array_equal(labels[300:400], labels[:100])
+    assert not np.any(labels[450:] == labels[150:200])
+    assert np.mean(labels[400:450] == labels[100:150]) > 0.5
+    assert len(np.unique(labels)) == labels.max() + 1  # labels 0 .. groups - 1
+    assert len(weld_groups(np.zeros((0, 3)))) == 0
 
 
 def test_point_labels_take_the_heaviest_corner():

@@ -59,21 +59,40 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
+def weld_groups(vertices: np.ndarray, tolerance: float = WELD_TOLERANCE) -> np.ndarray:
+    """(V,) int64 label per vertex; vertices whose coordinates round to the same multiple of
+    ``tolerance`` share one (the labels number the distinct rounded points in lexicographic order).
+
+    Equal to ``np.unique(keys, axis=0, return_inverse=True)[1]`` of the rounded keys, by one
+    ``lexsort`` of the three columns: ``np.unique`` on rows sorts them as opaque records (9 ms for
+    Anny's 13.7k vertices against 1 ms), and the evaluator welds every posed frame.
+    """
+    v = np.asarray(vertices, dtype=float).reshape(-1, 3)
+    if not len(v):
+        return np.zeros(0, dtype=np.int64)
+    key = np.round(v / tolerance).astype(np.int64)
+    order = np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
+    ks = key[order]
+    new = np.ones(len(v), dtype=bool)
+    new[1:] = (ks[1:] != ks[:-1]).any(axis=1)
+    labels = np.empty(len(v), dtype=np.int64)
+    labels[order] = np.cumsum(new) - 1
+    return labels
+
+
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, weld: bool = True) -> np.ndarray:
     """(V, 3) unit area-weighted vertex normals (see module); zero for a vertex of no triangle."""
     # Hand-written: trimesh's Trimesh.vertex_normals weights faces by corner angle, not by area.
     v = np.asarray(vertices, dtype=float)
     f = np.asarray(faces, dtype=np.int64)
     cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (F, 3), |.| = 2 area
-    if weld:
-        key = np.round(v / WELD_TOLERANCE).astype(np.int64)
-        _, group = np.unique(key, axis=0, return_inverse=True)
-        group = group.reshape(-1)
-    else:
-        group = np.arange(len(v))
-    acc = np.zeros((group.max() + 1 if len(v) else 0, 3))
-    for k in range(3):
-        np.add.at(acc, group[f[:, k]], cross)
+    group = weld_groups(v) if weld else np.arange(len(v))
+    n = int(group.max()) + 1 if len(v) else 0
+    # each group's sum over its corners in corner order (first corners of every face, then second,
+    # then third), as np.add.at per corner summed them, by bincount (a tenth of add.at's time)
+    at = group[f.T.reshape(-1)]
+    w = np.tile(cross, (3, 1))
+    acc = np.stack([np.bincount(at, weights=w[:, d], minlength=n) for d in range(3)], axis=1)
     return _unit(acc[group])
 
 

@@ -62,7 +62,7 @@ from umr_pin.errors import InputError
 from umr_pin.io.atomic import write_text
 
 from . import quality as q
-from .binding import bind_to_mesh, point_labels
+from .binding import bind_to_mesh, point_labels, weld_groups
 from .cache import cache_key
 from .canonical import CanonicalFrame, pelvis_center_from_segments, proportional_warp, template_order
 from .correspondence import Correspondence, link_names
@@ -78,8 +78,6 @@ HUMAN_SEED = 1000
 ROBOT_SEED = 9000
 #: Template components with less than this share of the template area are not sampled (eyes, teeth).
 MIN_COMPONENT_SHARE = 0.01
-#: Vertices closer than this (metres) are one vertex when finding template components.
-WELD_TOLERANCE = 1e-7
 #: Hip height over stature of an adult human (the pelvis of an unsegmented template only).
 HUMAN_PELVIS_HEIGHT = 0.53
 #: Vertical centres of the canonical frame (module docstring, "Centring") and the default.
@@ -105,14 +103,14 @@ def _mesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> tuple[np.ndarra
 def main_faces(vertices: np.ndarray, faces: np.ndarray, min_share: float = MIN_COMPONENT_SHARE) -> np.ndarray:
     """(F,) bool: faces of connected components holding at least ``min_share`` of the total area.
 
-    Components are found on the welded mesh (vertices closer than :data:`WELD_TOLERANCE` are one),
+    Components are found on the welded mesh (vertices closer than :data:`~umr_pin.correspondence.binding.WELD_TOLERANCE` are one,
+    :func:`~umr_pin.correspondence.binding.weld_groups`),
     so a triangle soup is not split into single faces. Anny's template has two eyes (0.19 % of the
     area each) and a mouth part (0.42 %) inside the head: sampling them would put human points
     (and so robot points) on hidden surfaces.
     """
     v, f = _mesh(vertices, faces, "template")
-    _, weld = np.unique(np.round(v / WELD_TOLERANCE).astype(np.int64), axis=0, return_inverse=True)
-    fw = weld.reshape(-1)[f]
+    fw = weld_groups(v)[f]
     area = face_areas(v, f)
     adjacency = trimesh.graph.face_adjacency(faces=fw)
     keep = np.zeros(len(f), dtype=bool)
