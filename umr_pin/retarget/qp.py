@@ -458,8 +458,8 @@ class StepQP:
         the floor with no force on them, and starting with all of them (a median of 46 rows, 34 of
         them floor points) made 64-row solves of 20 ProxSuite iterations the common case; without
         them the median is 18 rows, 13 iterations a solve, 965 solves instead of 687 and the time in
-        this loop 0.52-0.56 -> 0.41-0.43 s on the G1 demo (alternated runs; Talos CMU 131_01
-        1.05 -> 0.95 s).
+        this loop 0.52-0.56 -> 0.41-0.44 s on the G1 demo (best of 5-6 alternated runs; Talos CMU
+        131_01 1.05 -> 0.95 s).
         """
         tol = self.settings.eps_abs
         n = len(g)  # nv, or nv + slacks
