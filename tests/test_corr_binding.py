@@ -4,9 +4,9 @@ import numpy as np
 import trimesh
 
 from umr_pin.correspondence.binding import (
+    WELD_TOLERANCE,
     bind_to_mesh,
     interpolate,
-    WELD_TOLERANCE,
     point_labels,
     vertex_normals,
     weld_groups,

@@ -153,6 +153,7 @@ def test_working_set_adds_the_most_violated_rows_first(rng):
     assert abs(got.dq[10] - 1.0) < 1e-6
     assert max(n_in for _, n_in, _ in qp._solvers) == WORKING_SET_SIZES[1]  # 8 rows at most, no 128-row QP
 
+
 def test_next_working_set_starts_from_the_rows_that_carry_a_multiplier(monkeypatch):
     """min 1/2 |dq - a|^2 + mu/2 |dq|^2 (free optimum p = a / (1 + mu)) under dq_11 <= p_11 - 0.1
     (binding) and dq_10 + dq_11 <= p_10 + p_11 - 0.1: the free step violates both, the answer

@@ -64,8 +64,9 @@ def weld_groups(vertices: np.ndarray, tolerance: float = WELD_TOLERANCE) -> np.n
     ``tolerance`` share one (the labels number the distinct rounded points in lexicographic order).
 
     Equal to ``np.unique(keys, axis=0, return_inverse=True)[1]`` of the rounded keys, by one
-    ``lexsort`` of the three columns: ``np.unique`` on rows sorts them as opaque records (9 ms for
-    Anny's 13.7k vertices against 1 ms), and the evaluator welds every posed frame.
+    ``lexsort`` of the three columns: ``np.unique`` on rows sorts them as opaque records (its sort
+    alone 9 ms for Anny's 13.7k vertices, this whole function 2.5 ms), and the evaluator welds
+    every posed frame.
     """
     v = np.asarray(vertices, dtype=float).reshape(-1, 3)
     if not len(v):
@@ -89,7 +90,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, weld: bool = True) -
     group = weld_groups(v) if weld else np.arange(len(v))
     n = int(group.max()) + 1 if len(v) else 0
     # each group's sum over its corners in corner order (first corners of every face, then second,
-    # then third), as np.add.at per corner summed them, by bincount (a tenth of add.at's time)
+    # then third), as np.add.at per corner summed them, by bincount (0.75 against 5.7 ms on Anny)
     at = group[f.T.reshape(-1)]
     w = np.tile(cross, (3, 1))
     acc = np.stack([np.bincount(at, weights=w[:, d], minlength=n) for d in range(3)], axis=1)

@@ -103,11 +103,11 @@ def _mesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> tuple[np.ndarra
 def main_faces(vertices: np.ndarray, faces: np.ndarray, min_share: float = MIN_COMPONENT_SHARE) -> np.ndarray:
     """(F,) bool: faces of connected components holding at least ``min_share`` of the total area.
 
-    Components are found on the welded mesh (vertices closer than :data:`~umr_pin.correspondence.binding.WELD_TOLERANCE` are one,
-    :func:`~umr_pin.correspondence.binding.weld_groups`),
-    so a triangle soup is not split into single faces. Anny's template has two eyes (0.19 % of the
-    area each) and a mouth part (0.42 %) inside the head: sampling them would put human points
-    (and so robot points) on hidden surfaces.
+    Components are found on the welded mesh (vertices that round to the same multiple of
+    :data:`~umr_pin.correspondence.binding.WELD_TOLERANCE` are one:
+    :func:`~umr_pin.correspondence.binding.weld_groups`), so a triangle soup is not split into
+    single faces. Anny's template has two eyes (0.19 % of the area each) and a mouth part (0.42 %)
+    inside the head: sampling them would put human points (and so robot points) on hidden surfaces.
     """
     v, f = _mesh(vertices, faces, "template")
     fw = weld_groups(v)[f]
