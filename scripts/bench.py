@@ -305,7 +305,12 @@ def headline(res: dict) -> list[tuple[str, float | None, str, str, float, float 
     if s2:
         rows.append(("Stage II sequential (with source)", s2.get("sequential_fps_with_source"), "FPS", ">=", 600.0, None))
         rows.append(("Stage II sequential (solver only)", s2.get("sequential_fps_without_source"), "FPS", ">=", 600.0, None))
-        rows.append(("Stage II bidirectional (with source)", s2.get("bidirectional_fps_with_source"), "FPS", ">=", 300.0, None))
+        forked = " (passes side by side, 2 processes)" if s2.get("bidirectional_forked") else " (one process)"
+        rows.append(("Stage II bidirectional (with source)" + forked, s2.get("bidirectional_fps_with_source"), "FPS", ">=",
+                     300.0, None))
+        if s2.get("bidirectional_forked"):
+            rows.append(("Stage II bidirectional (with source), one process",
+                         s2.get("bidirectional_one_process_fps_with_source"), "FPS", ">=", 300.0, None))
         pose_ms = s2.get("sequential_source_vertices_ms_per_frame")
         tgt_fps = s2.get("targets_fps")
         if pose_ms and tgt_fps:

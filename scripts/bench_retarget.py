@@ -374,22 +374,36 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     # call, 3.3 ms per frame instead of ~0.3, once made "solver only" = wall - posing 40 % too fast)
     pose()
     t_src = min(pose(), pose())
-    # headline: best of 2 plain runs (no timers)
+    # headline: best of 2 plain runs (no timers); bidirectional as run() chooses (the backward pass
+    # forked beside the forward one when two CPUs are free) and in one process
     wall = np.inf
     for _ in range(2):
         t0 = time.perf_counter()
         res = rt.run(motion, progress=False)
         wall = min(wall, time.perf_counter() - t0)
-    out = {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * passes, 1e-9),
+    out = {}
+    if mode == "bidirectional":
+        from umr_pin.retarget.forked import fork_helps
+
+        out["bidirectional_forked"] = float(fork_helps())  # then one pass's posing is on the wall clock's path
+        wall1 = np.inf
+        for _ in range(2):
+            t0 = time.perf_counter()
+            rt.run(motion, progress=False, parallel=False)
+            wall1 = min(wall1, time.perf_counter() - t0)
+        out["bidirectional_one_process_fps_with_source"] = T / wall1
+    on_path = 1 if out.get("bidirectional_forked") else passes
+    out |= {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * on_path, 1e-9),
            f"{mode}_frames": float(T), f"{mode}_selected_points": float(len(rt.selection)),
            f"{mode}_source_vertices_ms_per_frame": t_src / T * 1e3,
            f"{mode}_iterations_per_frame": float(np.mean(res.extras["iterations"])),
            f"{mode}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
-    if split:  # one more run with exclusive timers around the parts (adds ~1 us per wrapped call)
+    if split:  # one more run with exclusive timers around the parts (adds ~1 us per wrapped call),
+        # in one process (a forked pass's timers would stay in the child)
         for owner, name, label in _split_targets():
             sp.wrap(owner, name, label)
         t0 = time.perf_counter()
-        rt.run(motion, progress=False)
+        rt.run(motion, progress=False, parallel=False)
         wall_split = time.perf_counter() - t0
         sp.restore()
         for k, v in sp.total.items():

@@ -4,6 +4,7 @@ must give that trajectory back (identity correspondence, scale 1)."""
 from __future__ import annotations
 
 import dataclasses
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -100,6 +101,31 @@ def test_bidirectional_recovers_and_frame_subset(scene):
     assert joint_rms < 0.05 and point_max < 0.01, (joint_rms, point_max)
     assert np.array_equal(res.frame_ids, frames) and res.extras["choice"].shape == (len(frames),)
     assert res.fps == scene.motion.fps  # consecutive frames keep the source rate
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the forked backward pass is Linux-only")
+def test_the_forked_backward_pass_gives_the_serial_result_to_the_bit(scene, monkeypatch):
+    import umr_pin.retarget.retargeter as rmod
+
+    forks = []
+
+    class Counted(rmod.ForkedCall):
+        def __init__(self, *a, **k):
+            forks.append(1)
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(rmod, "ForkedCall", Counted)
+    rt = Retargeter(scene.robot, scene.corr, RetargetSettings(mode="bidirectional"), collision_set=scene.cs,
+                    floor_hull=scene.hull)
+    frames = np.arange(2, 12)
+    par = rt.run(scene.motion, frames=frames, progress=False, parallel=True)
+    assert forks == [1]
+    ser = rt.run(scene.motion, frames=frames, progress=False, parallel=False)
+    assert forks == [1]
+    assert np.array_equal(par.qpos, ser.qpos) and np.array_equal(par.frame_cost, ser.frame_cost)
+    assert np.array_equal(par.frame_flags, ser.frame_flags)
+    assert par.extras.keys() == ser.extras.keys()
+    assert all(np.array_equal(par.extras[k], ser.extras[k]) for k in par.extras)
 
 
 def test_result_fps_follows_the_frame_step():

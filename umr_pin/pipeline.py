@@ -107,11 +107,13 @@ def correspondence_for(robot, motion, settings=None, force: bool = False, progre
 
 def retarget_motion(robot, corr, motion, settings=None, frames: FrameSelection = FrameSelection(),
                     progress: bool = True, scene=None, fps: float | None = None, collision_set=None,
-                    floor_hull=None):
+                    floor_hull=None, parallel: bool | None = None):
     """Stage II on the selected frames; ``fps`` resamples the result (slerp for the root).
 
     ``collision_set`` / ``floor_hull``: the robot's prebuilt collision geometry (see
     :class:`~umr_pin.retarget.retargeter.Retargeter`), for callers that retarget many clips.
+    ``parallel``: the bidirectional passes side by side (:meth:`Retargeter.run
+    <umr_pin.retarget.retargeter.Retargeter.run>`; ``None``: when it helps).
 
     Returns:
         the :class:`~umr_pin.io.result.RetargetResult` (fps = source fps / stride, or ``fps``).
@@ -123,7 +125,7 @@ def retarget_motion(robot, corr, motion, settings=None, frames: FrameSelection =
     ids = frames.indices(motion.n_frames, str(motion.provenance.get("path", "the clip")))
     retargeter = Retargeter(robot, corr, settings, scene=scene, collision_set=collision_set,
                             floor_hull=floor_hull)
-    result = retargeter.run(motion, ids, progress=progress)   # fps = source fps / stride
+    result = retargeter.run(motion, ids, progress=progress, parallel=parallel)   # fps = source fps / stride
     if fps is not None:
         result = resample_result(result, fps)
     return result

@@ -197,8 +197,10 @@ def retarget_clip(input_path: str | Path, robot: str, out_path: str | Path, sett
         corr = adapt_to_motion(correspondence, motion)
     else:
         corr = correspondence_for(model, motion, progress=False)
+    # parallel=False: the batch's worker processes fill the cores (a forked backward pass per
+    # worker would double the processes and the memory, not the throughput)
     result = retarget_motion(model, corr, motion, solve, selection, progress=False, fps=fps,
-                             collision_set=collision_set, floor_hull=floor_hull)
+                             collision_set=collision_set, floor_hull=floor_hull, parallel=False)
     result.save(out_path)
     fmt = str((motion.provenance or {}).get("format", ""))
     log.debug("%s: %s source, %d frames written to %s", input_path, fmt, len(result.qpos), out_path)

@@ -51,7 +51,8 @@ def add_solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=None, metavar="F",
                    help="resample the result to F frames per second (default: source fps / stride)")
     p.add_argument("--mode", default=None, choices=("sequential", "bidirectional"),
-                   help="warm-start mode (default: the config's, else sequential)")
+                   help="warm-start mode (default: the config's, else sequential); bidirectional runs its "
+                        "backward pass in a second process when two CPUs are free (Linux)")
     p.add_argument("--config", default=None, metavar="FILE.toml",
                    help="solver settings; docs/settings.toml lists every key with its default (unknown keys "
                         "are errors)")

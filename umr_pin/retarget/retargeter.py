@@ -67,6 +67,7 @@ from umr_pin.retarget.constraints import (
 from umr_pin.retarget.contacts import SelfContactMapper, ground_map
 from umr_pin.retarget.dp import merge_bidirectional
 from umr_pin.retarget.filter import FrameRows, filter_trajectory
+from umr_pin.retarget.forked import ForkedCall, fork_helps
 from umr_pin.retarget.ground import AnchorTracker, GroundAnchors, GroundContact, NoSlipRows
 from umr_pin.retarget.pivot import MIN_POINTS, affine_2d, source_pivot
 from umr_pin.retarget.points import BoundPoints
@@ -865,11 +866,18 @@ class Retargeter:
         return out, mask
 
     # -------------------------------------------------------------------------------------- API
-    def run(self, motion, frames: np.ndarray | None = None, progress: bool = True) -> RetargetResult:
+    def run(self, motion, frames: np.ndarray | None = None, progress: bool = True,
+            parallel: bool | None = None) -> RetargetResult:
         """Retarget ``motion`` (a SurfaceMotion) over ``frames`` (default all) -> RetargetResult.
 
         The result's fps is ``motion.fps / k`` when ``frames`` are evenly spaced by ``k`` source
         frames, else ``motion.fps`` (``frame_ids`` then says which source frames were solved).
+
+        ``parallel`` (bidirectional mode): run the backward pass in a forked child process beside
+        the forward pass (:mod:`.forked`); the result is the same to the bit either way, as every
+        pass and the post-processing start from forgotten collision queries.  ``None``: when
+        :func:`~.forked.fork_helps` (Linux, two usable CPUs, no other Python thread).  A batch
+        running several workers passes ``False``: its processes already fill the cores.
         """
         ids = np.arange(motion.n_frames) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
         if len(ids) == 0:
@@ -891,10 +899,18 @@ class Retargeter:
                                            self.points, self.environment or EnvironmentSettings())
         scene_extras = {} if self.scene is None else {"scene_centre": np.asarray(tmap.centre, dtype=float)}
         self._forget_queries()
-        fwd = self._pass(motion, tmap, ids, False, progress, vids)
+        if st.mode == "bidirectional" and (fork_helps() if parallel is None else parallel):
+            with ForkedCall(lambda: self._pass(motion, tmap, ids, True, progress, vids), "the backward pass") as child:
+                fwd = self._pass(motion, tmap, ids, False, progress, vids)
+                bwd = child.result()
+        else:
+            fwd = self._pass(motion, tmap, ids, False, progress, vids)
+            if st.mode == "bidirectional":
+                self._forget_queries()  # as the forked backward pass starts
+                bwd = self._pass(motion, tmap, ids, True, progress, vids)
+        self._forget_queries()  # the post-processing's queries start as after either pass
         extras: dict[str, np.ndarray] = {"iterations": fwd.iterations, **scene_extras}
         if st.mode == "bidirectional":
-            bwd = self._pass(motion, tmap, ids, True, progress, vids)
             dp = merge_bidirectional(self.model, fwd.qpos, bwd.qpos, fwd.cost, bwd.cost, st.dp)
             Q = dp.qpos
             cost = np.where(dp.choice == 0, fwd.cost, bwd.cost)
