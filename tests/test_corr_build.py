@@ -258,3 +258,30 @@ def test_command_mesh_sequence_source_uses_its_own_template(anny, tmp_path, caps
     assert "unsegmented source" in capsys.readouterr().out
     data = json.loads(report.read_text())
     assert data["semantic"] == {} and data["source"] == str(seq)
+
+
+def test_a_cached_correspondence_loads_without_torch(small_g1_correspondence):
+    """The cache key's torch version comes from the package metadata; a cache hit never imports
+    torch (1.6-2.3 s of a `umr-pin retarget` call)."""
+    import subprocess
+    import sys
+
+    import torch
+
+    assert build._torch_version() == torch.__version__
+    _, path = small_g1_correspondence
+    code = (
+        "import dataclasses, sys\n"
+        "from umr_pin.correspondence.build import build_correspondence\n"
+        "from umr_pin.correspondence.train import TrainSettings\n"
+        "from umr_pin.robot import RobotModel\n"
+        "from umr_pin.sources.anny_body import AnnyBody\n"
+        "small = dataclasses.replace(TrainSettings.fast(), num_points=1024, steps=40)\n"
+        "body = AnnyBody.load()\n"
+        "assert 'torch' not in sys.modules, 'the body template imported torch'\n"
+        f"c = build_correspondence(RobotModel.load('g1'), body, small, cache_dir={str(path.parent)!r}, progress=False)\n"
+        "print(c.n_points, 'torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1024", "False"], out.stdout

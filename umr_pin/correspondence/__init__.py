@@ -33,8 +33,6 @@ from .canonical import (
 )
 from .correspondence import Correspondence
 from .geodesic import edge_pairs, geodesic_knn, sample_graph
-from .losses import EdgeSmoothness, chamfer_loss, edge_smoothness_loss, repulsion_loss
-from .network import PointNetEncoder, TemplateResidualAE
 from .quality import (
     coverage,
     normalized_chamfer,
@@ -51,6 +49,19 @@ from umr_pin.sampling import (
     sample_surface,
 )
 from .train import TrainSettings, augment, train_correspondence
+
+#: Names of the torch modules, imported on first access (PEP 562): a run that loads a cached
+#: correspondence never imports torch.
+_LAZY = {"EdgeSmoothness": "losses", "chamfer_loss": "losses", "edge_smoothness_loss": "losses",
+         "repulsion_loss": "losses", "PointNetEncoder": "network", "TemplateResidualAE": "network"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "FORMAT_VERSION",

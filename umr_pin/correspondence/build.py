@@ -55,7 +55,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 import trimesh
 
 from umr_pin.errors import InputError
@@ -83,6 +82,20 @@ HUMAN_PELVIS_HEIGHT = 0.53
 #: Vertical centres of the canonical frame (module docstring, "Centring") and the default.
 CENTRES = ("pelvis", "mid-height", "proportional")
 CENTRE = "proportional"
+
+
+def _torch_version() -> str:
+    """The installed torch's version (part of the cache key) from its package metadata: a cached
+    correspondence loads without importing torch (1.6-2.3 s).  The same string as
+    ``torch.__version__`` for pip wheels ("2.13.0+cpu"); a torch without metadata is imported."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("torch")
+    except PackageNotFoundError:
+        import torch
+
+        return torch.__version__
 
 
 def default_settings() -> TrainSettings:
@@ -296,7 +309,7 @@ def build_correspondence(robot, template, settings: TrainSettings | None = None,
                     robot_sampling={"seed": ROBOT_SEED, "oversample": rs.OVERSAMPLE, "crease_deg": rs.CREASE_ANGLE_DEG,
                                     "skeleton_radius": rs.SKELETON_RADIUS_RATIO, "min_link_area": rs.MIN_LINK_AREA,
                                     "max_part": rs.MAX_PART_SIZE_RATIO, "min_geometry": rs.MIN_GEOMETRY_COVERAGE},
-                    settings=settings, centre=centre, torch=torch.__version__)
+                    settings=settings, centre=centre, torch=_torch_version())
     path = cache_path(robot.id, t_hash, cache_dir)
     if not force and path.is_file():
         try:

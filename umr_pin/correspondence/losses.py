@@ -30,12 +30,8 @@ import scipy.sparse as sp
 import torch
 from scipy.spatial import cKDTree
 
-#: Reference loss weights and repulsion settings.
-CHAMFER_WEIGHT = 1.0
-REPULSION_WEIGHT = 0.002
-EDGE_WEIGHT = 0.4
-REPULSION_K = 8
-REPULSION_RADIUS = 0.035
+# the reference weights and repulsion settings live beside TrainSettings, which reads them without torch
+from .train import REPULSION_K, REPULSION_RADIUS
 
 
 def _numpy(x: torch.Tensor) -> np.ndarray:

@@ -42,18 +42,31 @@ import math
 import time
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
 from umr_pin.errors import ConfigError, InputError, SolverError
 
-from . import losses
 from .geodesic import K_NEIGHBOURS, edge_pairs
-from .network import TemplateResidualAE
+
+if TYPE_CHECKING:
+    import torch
+
+# torch (and the network and losses, which need it) is imported where training runs, not here:
+# TrainSettings is read on every run, also those that load a cached correspondence and never train
+# (importing torch costs 1.6-2.3 s of a `umr-pin retarget` call)
 
 log = logging.getLogger(__name__)
+
+#: Reference loss weights and repulsion settings (:mod:`.losses`).
+CHAMFER_WEIGHT = 1.0
+REPULSION_WEIGHT = 0.002
+EDGE_WEIGHT = 0.4
+REPULSION_K = 8
+REPULSION_RADIUS = 0.035
 
 
 @dataclass(frozen=True)
@@ -82,11 +95,11 @@ class TrainSettings:
     lr: float = 1e-3
     lr_min: float = 1e-5
     weight_decay: float = 1e-4
-    chamfer_weight: float = losses.CHAMFER_WEIGHT
-    repulsion_weight: float = losses.REPULSION_WEIGHT
-    edge_weight: float = losses.EDGE_WEIGHT
-    repulsion_k: int = losses.REPULSION_K
-    repulsion_radius: float = losses.REPULSION_RADIUS
+    chamfer_weight: float = CHAMFER_WEIGHT
+    repulsion_weight: float = REPULSION_WEIGHT
+    edge_weight: float = EDGE_WEIGHT
+    repulsion_k: int = REPULSION_K
+    repulsion_radius: float = REPULSION_RADIUS
     geodesic_k: int = K_NEIGHBOURS
     roll_range: float = 0.05
     noise_sigma: float = 0.002
@@ -113,6 +126,8 @@ class TrainSettings:
 
 def _roll_matrices(angles: torch.Tensor) -> torch.Tensor:
     """(B,) angles -> (B, 3, 3) rotations about the x (forward) axis."""
+    import torch
+
     c, s = torch.cos(angles), torch.sin(angles)
     one, zero = torch.ones_like(c), torch.zeros_like(c)
     return torch.stack([torch.stack([one, zero, zero], -1),
@@ -122,6 +137,8 @@ def _roll_matrices(angles: torch.Tensor) -> torch.Tensor:
 
 def augment(clouds: torch.Tensor, settings: TrainSettings, gen: torch.Generator) -> torch.Tensor:
     """Augmented network input (B, M, 3): roll about x, Gaussian noise, random point order."""
+    import torch
+
     b, m, _ = clouds.shape
     angles = (torch.rand(b, generator=gen) * 2.0 - 1.0) * settings.roll_range
     out = clouds @ _roll_matrices(angles).transpose(1, 2)
@@ -132,6 +149,8 @@ def augment(clouds: torch.Tensor, settings: TrainSettings, gen: torch.Generator)
 
 
 def _edge_list(edges: np.ndarray, n: int) -> torch.Tensor:
+    import torch
+
     e = np.asarray(edges)
     if e.ndim != 2 or not np.issubdtype(e.dtype, np.integer):
         raise InputError(f"edges must be an (N, k) neighbour table or an (E, 2) edge list, got {e.shape}")
@@ -146,6 +165,8 @@ def _edge_list(edges: np.ndarray, n: int) -> torch.Tensor:
 
 def _adamw(model: torch.nn.Module, s: TrainSettings) -> torch.optim.AdamW:
     """AdamW, fused when this torch supports it on CPU (2.4+; about 5x faster on 7 M parameters here)."""
+    import torch
+
     try:
         return torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=s.weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):
@@ -180,6 +201,11 @@ def train_correspondence(human_points: np.ndarray, robot_points: np.ndarray, edg
         floats ``seconds`` and ``seconds_per_step``, and, when ``train_human``, ``human_side`` (N, 3)
         (the human reconstruction, the reference's human slots).
     """
+    import torch
+
+    from . import losses
+    from .network import TemplateResidualAE
+
     s = settings
     template = _cloud(human_points, "human_points")
     robot = _cloud(robot_points, "robot_points")
