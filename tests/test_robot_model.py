@@ -238,3 +238,23 @@ def test_description_hash_changes_with_the_file(tmp_path, g1):
     copy.write_text(urdf.read_text().replace('effort="88"', 'effort="89"', 1))
     other = RobotModel(dataclasses.replace(resolve(copy), package_dirs=g1.spec.package_dirs))
     assert other.description_hash != g1.description_hash
+
+
+def test_hull_points_are_computed_once_per_robot_and_read_only(monkeypatch):
+    import umr_pin.evaluate.geometry as geometry
+    from umr_pin.evaluate.report import RobotEvaluator
+    from umr_pin.retarget.retargeter import link_hull_corners
+
+    calls = []
+    compute = geometry.compute_hull_points
+    monkeypatch.setattr(geometry, "compute_hull_points", lambda r: calls.append(1) or compute(r))
+    robot = RobotModel.load("icub")
+    link_hull_corners(robot)
+    RobotEvaluator(robot)
+    assert calls == [1]
+    hp = geometry.hull_points(robot)
+    assert hp is robot.hull_points
+    fresh = compute(robot)
+    assert np.array_equal(hp.local, fresh.local) and np.array_equal(hp.joint, fresh.joint)
+    with pytest.raises(ValueError, match="read-only"):
+        hp.local[0, 0] = 1.0

@@ -113,9 +113,21 @@ def robot_parts(robot) -> dict[int, list]:
 def hull_points(robot) -> HullPoints:
     """Hull vertices of the meshes standing for each link (:func:`robot_parts`), in joint frames.
 
+    A :class:`~umr_pin.robot.model.RobotModel` computes them once (its ``hull_points``, read-only
+    arrays): the retargeter's floor corners and the evaluator both read them (1.1 s on the G1,
+    whose visual meshes hold ~870k vertices).
+
     Args:
-        robot: a :class:`umr_pin.robot.model.RobotModel`.
+        robot: a :class:`umr_pin.robot.model.RobotModel` (or any object with its geometry).
     """
+    cached = getattr(robot, "hull_points", None)
+    if isinstance(cached, HullPoints):
+        return cached
+    return compute_hull_points(robot)
+
+
+def compute_hull_points(robot) -> HullPoints:
+    """:func:`hull_points` computed afresh (read-only arrays)."""
     local, joint, link = [], [], []
     names: list[str] = []
     for jid, parts in sorted(robot_parts(robot).items()):
@@ -128,4 +140,7 @@ def hull_points(robot) -> HullPoints:
             link.append(np.full(len(v), names.index(part.link_name), dtype=np.int64))
     if not local:
         raise InputError(f"{robot.spec.description}: the robot has no geometry and no skeleton to stand for it")
-    return HullPoints(np.concatenate(local), np.concatenate(joint), np.concatenate(link), tuple(names))
+    arrays = [np.concatenate(local), np.concatenate(joint), np.concatenate(link)]
+    for a in arrays:
+        a.flags.writeable = False  # shared by every reader of the robot's hulls
+    return HullPoints(*arrays, tuple(names))

@@ -263,6 +263,15 @@ class RobotModel:
         return link_geometry(self)
 
     @functools.cached_property
+    def hull_points(self):
+        """Hull vertices of each link's geometry in its joint's frame
+        (:class:`umr_pin.evaluate.geometry.HullPoints`, computed once: the floor corners of the
+        retargeter and the evaluator's floor and foot metrics read them)."""
+        from umr_pin.evaluate.geometry import compute_hull_points
+
+        return compute_hull_points(self)
+
+    @functools.cached_property
     def _geometry_meshes(self) -> list[tuple[int, np.ndarray]]:
         """[(parent joint id, vertices (n, 3) in the joint frame)] of every link's chosen geometry."""
         return [(jid, np.asarray(part.mesh.vertices))
