@@ -10,7 +10,7 @@ import pytest
 from umr_pin.errors import InputError
 from umr_pin.evaluate.feet import track_foot, track_rigid_foot
 from umr_pin.evaluate.fidelity import PointCorrespondence
-from umr_pin.evaluate.geometry import joint_placements
+from umr_pin.evaluate.geometry import joint_placements, unique_rows
 from umr_pin.evaluate.limits import limit_violations
 from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, summarize
 from umr_pin.evaluate.self_collision import self_penetration
@@ -408,3 +408,14 @@ def test_shared_gmr_clip_against_its_bvh_source(g1, evaluator, shared_data):
     # GMR keeps the clip's own heading; our source starts facing +x: the yaw fit finds the turn
     assert abs(m["root_path"]["yaw_offset_deg"]) > 30
     assert m["root_path"]["max"] < 0.5 < m["root_path"]["max_unaligned"]
+
+
+def test_unique_rows_is_numpys_unique_on_rows(rng):
+    # a grid of few values: many exact copies and rows equal in one or two columns only
+    v = rng.integers(0, 4, size=(5000, 3)).astype(float) * 0.25 - 0.3
+    v[::7] += 1e-12  # near but not exact copies stay apart
+    ref = np.unique(v, axis=0)
+    got = unique_rows(v)
+    assert got.shape == ref.shape and np.array_equal(got, ref)
+    assert len(ref) > 64  # the near copies are distinct rows
+    assert np.array_equal(unique_rows(v[:1]), v[:1]) and unique_rows(np.zeros((0, 3))).shape == (0, 3)

@@ -87,6 +87,19 @@ def joint_placements(model: pin.Model, qs: np.ndarray) -> tuple[np.ndarray, np.n
     return R, o
 
 
+def unique_rows(v: np.ndarray) -> np.ndarray:
+    """The distinct rows of ``v`` (N, 3) in lexicographic order: ``np.unique(v, axis=0)`` by one
+    ``lexsort`` of the columns (np.unique sorts the rows as records: 0.7 s of the G1's ~870k
+    visual-mesh vertices, this 0.1 s)."""
+    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    if len(v) < 2:
+        return v.copy()
+    s = v[np.lexsort((v[:, 2], v[:, 1], v[:, 0]))]
+    new = np.ones(len(s), dtype=bool)
+    new[1:] = (s[1:] != s[:-1]).any(axis=1)
+    return s[new]
+
+
 def _hull_vertices(v: np.ndarray) -> np.ndarray:
     if len(v) < 5:
         return v
@@ -132,7 +145,7 @@ def compute_hull_points(robot) -> HullPoints:
     names: list[str] = []
     for jid, parts in sorted(robot_parts(robot).items()):
         for part in parts:
-            v = _hull_vertices(np.unique(np.asarray(part.mesh.vertices, dtype=float), axis=0))
+            v = _hull_vertices(unique_rows(part.mesh.vertices))
             if part.link_name not in names:
                 names.append(part.link_name)
             local.append(v)

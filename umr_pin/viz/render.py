@@ -69,13 +69,13 @@ class RobotRenderMesh:
 def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> RobotRenderMesh:
     """Hulls of at most ``points_per_geometry`` hull vertices per mesh standing for a link
     (:func:`umr_pin.evaluate.geometry.robot_parts`: visual, else collision, else skeleton capsules)."""
-    from umr_pin.evaluate.geometry import robot_parts
+    from umr_pin.evaluate.geometry import robot_parts, unique_rows
 
     rng = np.random.default_rng(seed)
     local, faces, joint, offset = [], [], [], 0
     for jid, parts in sorted(robot_parts(robot).items()):
         for part in parts:
-            v = np.unique(np.asarray(part.mesh.vertices, dtype=float), axis=0)
+            v = unique_rows(part.mesh.vertices)
             try:
                 v = v[ConvexHull(v).vertices]
                 if len(v) > points_per_geometry:
