@@ -44,12 +44,28 @@ def test_leaving_the_block_early_terminates_the_child():
     assert not proc.is_alive() and proc.exitcode is not None
 
 
-def test_no_fork_beside_another_python_thread():
+def test_no_fork_beside_another_python_thread_but_beside_a_daemon_one():
     stop = threading.Event()
-    th = threading.Thread(target=stop.wait)
-    th.start()
+    worker = threading.Thread(target=stop.wait)
+    helper = threading.Thread(target=stop.wait, daemon=True)  # as tqdm's monitor
+    helper.start()
     try:
+        assert fork_helps() == (len(os.sched_getaffinity(0)) >= 2)
+        worker.start()
         assert not fork_helps()
     finally:
         stop.set()
-        th.join()
+        for th in (worker, helper):
+            if th.is_alive():
+                th.join()
+
+
+def test_no_fork_on_a_platform_without_it(monkeypatch):
+    import multiprocessing
+
+    from umr_pin.errors import ConfigError
+
+    monkeypatch.setattr(multiprocessing, "get_all_start_methods", lambda: ["spawn"])
+    assert not fork_helps()
+    with pytest.raises(ConfigError, match="the backward pass: this platform cannot fork"):
+        ForkedCall(lambda: 1, "the backward pass")

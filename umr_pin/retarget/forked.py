@@ -10,8 +10,11 @@ it shared copy-on-write) without pickling it or building it again, which on the 
 child's result (the pass's arrays) goes back through a pipe.
 
 Fork is used only where it is safe and useful (:func:`fork_helps`): on Linux, with at least two
-CPUs this process may run on, and from a process with no other Python thread (a thread holding a
-lock at the fork would leave it held in the child forever).  The child never imports or calls torch.
+CPUs this process may run on, and from a process whose other Python threads, if any, are daemon
+threads (a worker thread holding a lock at the fork would leave it held in the child forever; a
+daemon helper such as tqdm's monitor, which a Stage I progress bar starts and which sleeps between
+its checks, does not run in the child, and the child touches none of its locks).  The child never
+imports or calls torch.
 
 While the child runs, both processes cap their BLAS and OpenMP pools at one thread
 (``threadpoolctl``): two processes each with numpy's default two OpenBLAS threads on two cores ran
@@ -29,6 +32,8 @@ from typing import Any, Callable
 
 from threadpoolctl import threadpool_limits
 
+from umr_pin.errors import ConfigError
+
 __all__ = ["ForkedCall", "fork_helps"]
 
 
@@ -41,9 +46,10 @@ def _usable_cpus() -> int:
 
 def fork_helps() -> bool:
     """True when a forked child can run beside this process: Linux, ``fork`` available, at least
-    two usable CPUs and this thread the process's only Python thread."""
+    two usable CPUs and no other Python thread but daemon ones."""
+    me = threading.current_thread()
     return (sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
-            and _usable_cpus() >= 2 and threading.active_count() == 1)
+            and _usable_cpus() >= 2 and all(t is me or t.daemon for t in threading.enumerate()))
 
 
 def _child(fn: Callable[[], Any], conn) -> None:
@@ -74,6 +80,9 @@ class ForkedCall:
     """
 
     def __init__(self, fn: Callable[[], Any], what: str = "the forked call") -> None:
+        if "fork" not in multiprocessing.get_all_start_methods():
+            raise ConfigError(f"{what}: this platform cannot fork a process; run it in this one "
+                              "(Retargeter.run(..., parallel=False))")
         ctx = multiprocessing.get_context("fork")
         self.what = what
         self._limits = threadpool_limits(1)  # the parent's side, while the child runs

@@ -876,7 +876,7 @@ class Retargeter:
         ``parallel`` (bidirectional mode): run the backward pass in a forked child process beside
         the forward pass (:mod:`.forked`); the result is the same to the bit either way, as every
         pass and the post-processing start from forgotten collision queries.  ``None``: when
-        :func:`~.forked.fork_helps` (Linux, two usable CPUs, no other Python thread).  A batch
+        :func:`~.forked.fork_helps` (Linux, two usable CPUs, no other Python thread but daemon ones).  A batch
         running several workers passes ``False``: its processes already fill the cores.
         """
         ids = np.arange(motion.n_frames) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
