@@ -11,8 +11,10 @@ from umr_pin.sources.motion import SurfaceMotion
 from umr_pin.viz.plots import plot_report_series
 from umr_pin.viz.render import (
     Camera,
+    LIGHT,
     cluster_mesh,
     contact_sheet,
+    draw_panel,
     heading_deg,
     render_gif,
     render_robot,
@@ -120,3 +122,17 @@ def test_metric_series_plot(tmp_path):
     path = plot_report_series(series, 30.0, tmp_path / "series.png", title="clip")
     img = Image.open(path)
     assert img.size[0] == 800 and img.size[1] == round((1.6 * 2 + 0.6) * 100)
+
+
+def test_a_panel_puts_a_square_where_the_camera_says_with_its_shade():
+    # camera at azimuth 0, elevation 0: screen right = +y, screen up = +z; a unit square in the
+    # y-z plane (normal +x) centred on the view, 1 m either side over 100 px: pixels 25..75
+    sq = np.array([[0.0, -0.5, -0.5], [0.0, 0.5, -0.5], [0.0, 0.5, 0.5], [0.0, -0.5, 0.5]])
+    tris = sq[[[0, 1, 2], [0, 2, 3]]]
+    color = np.array([0.6, 0.5, 0.4])
+    img = np.asarray(draw_panel(tris, Camera(0.0, 0.0), color, (100, 100), np.zeros(3), 1.0, floor_z=-0.8))
+    expected = np.rint(255 * (0.35 + 0.65 * abs(LIGHT[0])) * color)
+    np.testing.assert_allclose(img[28:72, 28:72].reshape(-1, 3), np.broadcast_to(expected, (44 * 44, 3)), atol=1)
+    assert (img[5:20, 5:95] == 255).all() and (img[28:72, 5:20] == 255).all()  # background around it
+    floor_rows = np.flatnonzero((img[:, 5] < 250).any(axis=1))
+    assert floor_rows.min() >= 89 and floor_rows.max() <= 91  # the floor z = -0.8 at pixel row 50 + 40

@@ -1,1 +1,1 @@
-"""Headless pictures (matplotlib Agg): robot renders, contact sheets, GIFs, metric plots; the web viewer."""
+"""Headless pictures: robot renders, contact sheets and GIFs (Pillow), metric plots (matplotlib Agg); the web viewer."""

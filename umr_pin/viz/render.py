@@ -1,4 +1,4 @@
-"""Headless renders with matplotlib's Agg backend: a robot pose, contact sheets and GIFs.
+"""Headless renders with Pillow: a robot pose, contact sheets and GIFs.
 
 Meshes are decimated before drawing: each geometry of the robot is replaced by the convex hull of
 at most ``points_per_geometry`` of its hull vertices (hand-written: trimesh's quadric decimation
@@ -6,12 +6,17 @@ needs ``fast_simplification``, which umr-pin does not depend on, and hulls of li
 thumbnail size); a source surface is simplified by grid vertex clustering on its template
 (:func:`cluster_mesh`, 2.5 cm cells), the same clusters for every frame.  With a source, the
 robot's camera turns by the robot's heading at the first frame (the source starts facing +x).  Each
-frame is then drawn as flat-shaded 2-D polygons in an orthographic camera, far faces first
-(painter's algorithm), which takes ~0.1-0.3 s per frame instead of several seconds for mplot3d.
+panel is then rasterised (:func:`draw_panel`) as flat-shaded triangles in an orthographic camera,
+far faces first (painter's algorithm), by Pillow's polygon fill at twice the size and downsampled
+(anti-aliasing): the G1 demo's GIF (81 frames, two 320-pixel panels of ~5,000 triangles each)
+in 3.8-4.0 s, its contact sheet in 0.5 s.  Matplotlib's PolyCollection took 14 s and 1.5 s (a Path
+object, a data-limit update and a clipped fill per triangle): over half of ``umr-pin demo``'s wall
+time.
 
 Camera: it sits in direction ``d = (cos e cos a, cos e sin a, sin e)`` from the subject (azimuth
 ``a`` about +z from +x, elevation ``e``); screen right ``r = (-sin a, cos a, 0)``, screen up
-``u = d x r``, depth ``d . p`` (larger is nearer).  ``a = 0`` looks at the robot's front.
+``u = d x r``, depth ``d . p`` (larger is nearer).  ``a = 0`` looks at the robot's front.  A panel
+of W x H pixels shows ``half_size`` metres either side of its centre over its narrower side.
 """
 
 from __future__ import annotations
@@ -26,11 +31,14 @@ from scipy.spatial import ConvexHull, QhullError
 
 from umr_pin.io.atomic import write_with
 from umr_pin.robot.kinematics import joint_placements
-from umr_pin.viz.plots import figure, save_figure
 
 ROBOT_COLOR = np.array([0.62, 0.68, 0.78])
 SOURCE_COLOR = np.array([0.85, 0.68, 0.55])
-BACKGROUND = "white"
+BACKGROUND = (255, 255, 255)
+FLOOR_COLOR = (191, 191, 191)
+TEXT_COLOR = (0, 0, 0)
+#: Panels are drawn at this multiple of their size and downsampled (anti-aliased edges).
+SUPERSAMPLE = 2
 #: Light direction (towards the light), world frame.
 LIGHT = np.array([0.4, 0.3, 0.85]) / np.linalg.norm([0.4, 0.3, 0.85])
 
@@ -140,38 +148,62 @@ def heading_deg(robot, q: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(f[1], f[0])))
 
 
-def draw_triangles(ax, tris: np.ndarray, camera: Camera, color: np.ndarray, centre: np.ndarray | None = None,
-                   half_size: float | None = None, floor_z: float | None = 0.0) -> None:
-    """Draw world triangles (F, 3, 3) flat-shaded on a 2-D matplotlib ``ax``, far first.
+def draw_panel(tris: np.ndarray, camera: Camera, color: np.ndarray, size: tuple[int, int],
+               centre: np.ndarray | None = None, half_size: float | None = None, floor_z: float | None = 0.0,
+               label: str = "", supersample: int = SUPERSAMPLE):
+    """A PIL RGB image of ``size`` (width, height) pixels: world triangles (F, 3, 3) flat-shaded, far first.
 
     The view is centred on ``centre`` (3,) (default: the triangles' bounding-box centre) with
-    ``half_size`` metres either side (default: fits the triangles).
+    ``half_size`` metres either side over the narrower side (default: fits the triangles); the
+    floor's horizon below the centre is a grey line; ``label`` is written in the top-left corner.
     """
-    from matplotlib.collections import PolyCollection
+    from PIL import Image, ImageDraw
 
     r, u, d = camera.axes()
-    tris = np.asarray(tris, dtype=float)
+    tris = np.asarray(tris, dtype=float).reshape(-1, 3, 3)
     if centre is None:
         centre = 0.5 * (tris.reshape(-1, 3).min(axis=0) + tris.reshape(-1, 3).max(axis=0)) if len(tris) else np.zeros(3)
+    centre = np.asarray(centre, dtype=float)
     cx, cy = float(centre @ r), float(centre @ u)
     if half_size is None:
         pts = tris.reshape(-1, 3)
         half_size = 0.55 * max(np.ptp(pts @ r), np.ptp(pts @ u), 1e-3) if len(pts) else 1.0
+    k = max(1, int(supersample))
+    W, H = int(size[0]) * k, int(size[1]) * k
+    scale = min(W, H) / (2.0 * half_size)  # pixels per metre
+    img = Image.new("RGB", (W, H), BACKGROUND)
+    draw = ImageDraw.Draw(img)
     if floor_z is not None:  # the floor below the view centre (the horizon of the floor plane there)
-        ax.axhline(float(np.array([centre[0], centre[1], floor_z]) @ u), color="0.75", lw=0.8, zorder=0)
+        y = 0.5 * H - (float(np.array([centre[0], centre[1], floor_z]) @ u) - cy) * scale
+        draw.line([(0, y), (W, y)], fill=FLOOR_COLOR, width=max(1, k))
     if len(tris):
         n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
         shade = 0.35 + 0.65 * np.abs(n @ LIGHT)  # two-sided: hull and soup orientation may vary
-        depth = (tris.mean(axis=1) @ d)
-        order = np.argsort(depth)
-        xy = np.stack([tris @ r, tris @ u], axis=-1)[order]
-        colors = np.clip(shade[order, None] * color[None], 0, 1)
-        ax.add_collection(PolyCollection(xy, facecolors=colors, edgecolors=colors, linewidths=0.2))
-    ax.set_xlim(cx - half_size, cx + half_size)
-    ax.set_ylim(cy - half_size, cy + half_size)
-    ax.set_aspect("equal")
-    ax.set_axis_off()
+        order = np.argsort(tris.mean(axis=1) @ d)
+        px = 0.5 * W + (tris[order] @ r - cx) * scale
+        py = 0.5 * H - (tris[order] @ u - cy) * scale
+        flat = np.stack([px, py], axis=-1).reshape(len(order), 6).tolist()
+        colors = np.rint(255.0 * np.clip(shade[order, None] * color[None], 0, 1)).astype(np.uint8).tolist()
+        for xy, c in zip(flat, colors):
+            c = tuple(c)
+            draw.polygon(xy, fill=c, outline=c)  # the outline closes the hairline gaps between faces
+    if k > 1:
+        img = img.resize((int(size[0]), int(size[1])), Image.BOX)  # the mean of each k x k block: 4 ms, Lanczos 14
+    if label:
+        _text(img, (0.03 * size[0], 0.03 * size[1]), label)
+    return img
+
+
+def _text(img, xy: tuple[float, float], text: str, size: int = 11) -> None:
+    from PIL import ImageDraw, ImageFont
+
+    ImageDraw.Draw(img).text(xy, text, fill=TEXT_COLOR, font=ImageFont.load_default(size=size))
+
+
+def _save_png(img, path: str | Path) -> Path:
+    write_with(path, lambda tmp: img.save(tmp, format="PNG"))
+    return Path(path)
 
 
 def _robot_view(robot, rmesh: RobotRenderMesh, q: np.ndarray, data: pin.Data) -> tuple[np.ndarray, np.ndarray, float]:
@@ -184,13 +216,11 @@ def render_robot(robot, q: np.ndarray, path: str | Path, size: tuple[int, int] =
                  camera: Camera = Camera(), rmesh: RobotRenderMesh | None = None, title: str = "") -> Path:
     """PNG of the robot at configuration ``q`` (nq,), ``size`` pixels (width, height)."""
     rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
-    fig = figure(size[0] / 100.0, size[1] / 100.0)
-    ax = fig.add_axes((0, 0, 1, 1))
     tris, centre, half = _robot_view(robot, rmesh, q, robot.model.createData())
-    draw_triangles(ax, tris, camera, ROBOT_COLOR, centre, half)
+    img = draw_panel(tris, camera, ROBOT_COLOR, size, centre, half)
     if title:
-        ax.set_title(title, fontsize=8, y=0.95)
-    return save_figure(fig, path)
+        _text(img, (0.5 * size[0] - 3.0 * len(title), 0.02 * size[1]), title)
+    return _save_png(img, path)
 
 
 def _source_view(source, frame: int, mesh: ClusteredMesh, scale: float):
@@ -200,18 +230,20 @@ def _source_view(source, frame: int, mesh: ClusteredMesh, scale: float):
     return v[mesh.faces], np.array([c[0], c[1], 0.5 * zmax]), 0.6 * max(zmax, 1e-3)
 
 
-def _draw_frame(fig, robot, rmesh, q, data, camera, source=None, source_frame=None, source_mesh=None,
-                source_scale=1.0, label="", robot_camera=None):
-    cols = 2 if source is not None else 1
-    ax = fig.add_axes((0, 0, 1.0 / cols, 1))
+def _frame_image(robot, rmesh, q, data, camera, size: int, source=None, source_frame=None, source_mesh=None,
+                 source_scale=1.0, label="", robot_camera=None):
+    """One GIF frame: the robot panel (size x size), the source's beside it when given."""
+    from PIL import Image
+
     tris, centre, half = _robot_view(robot, rmesh, q, data)
-    draw_triangles(ax, tris, robot_camera or camera, ROBOT_COLOR, centre, half)
-    if label:
-        ax.text(0.03, 0.97, label, transform=ax.transAxes, fontsize=8, va="top")
-    if source is not None:
-        ax2 = fig.add_axes((0.5, 0, 0.5, 1))
-        stris, scentre, shalf = _source_view(source, source_frame, source_mesh, source_scale)
-        draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
+    robot_img = draw_panel(tris, robot_camera or camera, ROBOT_COLOR, (size, size), centre, half, label=label)
+    if source is None:
+        return robot_img
+    stris, scentre, shalf = _source_view(source, source_frame, source_mesh, source_scale)
+    out = Image.new("RGB", (2 * size, size), BACKGROUND)
+    out.paste(robot_img, (0, 0))
+    out.paste(draw_panel(stris, camera, SOURCE_COLOR, (size, size), scentre, shalf), (size, 0))
+    return out
 
 
 def _robot_camera(robot, qs: np.ndarray, camera: Camera, source) -> Camera:
@@ -235,29 +267,25 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
         panel: pixel size of one square panel.
         rmesh: the robot's render mesh (default: built here; pass one to reuse it over clips).
     """
-    from matplotlib.collections import PolyCollection  # noqa: F401 (fail early without matplotlib)
+    from PIL import Image
 
     T = len(qs)
     frames = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int)) if frames is None else np.asarray(frames)
     rows = 2 if source is not None else 1
-    fig = figure(panel * len(frames) / 100.0, panel * rows / 100.0)
+    sheet = Image.new("RGB", (panel * len(frames), panel * rows), BACKGROUND)
     rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
     data = robot.model.createData()
     smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(T) if source_ids is None else np.asarray(source_ids)
     rcam = _robot_camera(robot, qs, camera, source)
-    w, h = 1.0 / len(frames), 1.0 / rows
     for k, t in enumerate(frames):
-        ax = fig.add_axes((k * w, (rows - 1) * h, w, h))
         tris, centre, half = _robot_view(robot, rmesh, qs[t], data)
-        draw_triangles(ax, tris, rcam, ROBOT_COLOR, centre, half)
-        ax.text(0.04, 0.96, f"frame {t}" + (f"  {t / fps:.2f} s" if fps else ""), transform=ax.transAxes,
-                fontsize=7, va="top")
+        label = f"frame {t}" + (f"  {t / fps:.2f} s" if fps else "")
+        sheet.paste(draw_panel(tris, rcam, ROBOT_COLOR, (panel, panel), centre, half, label=label), (k * panel, 0))
         if source is not None:
-            ax2 = fig.add_axes((k * w, 0, w, h))
             stris, scentre, shalf = _source_view(source, int(ids[t]), smesh, 1.0)
-            draw_triangles(ax2, stris, camera, SOURCE_COLOR, scentre, shalf)
-    return save_figure(fig, path)
+            sheet.paste(draw_panel(stris, camera, SOURCE_COLOR, (panel, panel), scentre, shalf), (k * panel, panel))
+    return _save_png(sheet, path)
 
 
 def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None, source_ids: np.ndarray | None = None,
@@ -271,14 +299,11 @@ def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None,
     smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
     rcam = _robot_camera(robot, qs, camera, source)
-    cols = 2 if source is not None else 1
     images = []
     for t in range(0, len(qs), max(1, int(stride))):
-        fig = figure(size * cols / 100.0, size / 100.0)
-        _draw_frame(fig, robot, rmesh, qs[t], data, camera, source, int(ids[t]), smesh, 1.0, f"{t / fps:.2f} s",
-                    rcam)
-        fig.canvas.draw()
-        images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3]).quantize(64))
+        img = _frame_image(robot, rmesh, qs[t], data, camera, size, source, int(ids[t]), smesh, 1.0,
+                           f"{t / fps:.2f} s", rcam)
+        images.append(img.quantize(64, method=Image.Quantize.FASTOCTREE))  # 4.6 ms a frame, median cut 22
     duration = round(1000.0 * max(1, int(stride)) / fps)
     write_with(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                                                 duration=duration, loop=0))
