@@ -17,6 +17,7 @@ import logging
 import re
 from pathlib import Path
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -53,7 +54,13 @@ def _build(spec: RobotSpec) -> tuple[pin.Model, pin.GeometryModel, pin.GeometryM
     dirs = [str(d) for d in spec.package_dirs]
     if spec.format == "urdf":
         try:
-            model, collision, visual = pin.buildModelsFromUrdf(str(path), dirs, pin.JointModelFreeFlyer())
+            # one mesh loader for both geometry models: a mesh that is both the collision and the
+            # visual geometry of a link (the G1's, Talos') is read once (G1 1.78 -> 1.13 s); the
+            # two models then share that BVH object, which nothing here modifies
+            model = pin.buildModelFromUrdf(str(path), pin.JointModelFreeFlyer())
+            loader = coal.CachedMeshLoader()
+            collision = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.COLLISION, None, dirs, loader)
+            visual = pin.buildGeomFromUrdf(model, str(path), pin.GeometryType.VISUAL, None, dirs, loader)
         except ValueError as e:
             msg = str(e).split("Error:")[0].strip()
             m = re.search(r"Mesh (.+?) could not be found", msg)
