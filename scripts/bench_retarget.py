@@ -42,6 +42,11 @@ placement read, relaxed QPs through the working set and the bidirectional lock's
 ``scripts/bench.py`` measured 91 frames/s sequential, 47 bidirectional (interleaved with the code
 before: 92-97 against 83-90 sequential).
 
+2026-12-18 (AMD EPYC): the bidirectional mode forks its backward pass beside the forward one when
+two CPUs are free (``Retargeter.run(parallel=None)``, the same bits): 85-87 against 47-50 frames/s
+in one process on the G1 demo (alternated runs); ``bench_stage2`` reports both, and times its split
+in one process (a forked pass's timers stay in the child).
+
 The issue's targets (>= 600 frames/s sequential, >= 300 bidirectional) are NOT met: the per-frame
 work is ~40 numpy / Pinocchio / coal calls from Python per iteration, each 20-200 us here.
 """
