@@ -41,7 +41,6 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np
