@@ -90,7 +90,10 @@ def joint_placements(model: pin.Model, qs: np.ndarray) -> tuple[np.ndarray, np.n
 def unique_rows(v: np.ndarray) -> np.ndarray:
     """The distinct rows of ``v`` (N, 3) in lexicographic order: ``np.unique(v, axis=0)`` by one
     ``lexsort`` of the columns (np.unique sorts the rows as records: 0.7 s of the G1's ~870k
-    visual-mesh vertices, this 0.1 s)."""
+    visual-mesh vertices, this 0.1 s).  Not ``trimesh.grouping.unique_rows`` (the collision hulls'
+    dedupe): it keeps first occurrences in input order, and qhull's hull of the same points in
+    that order has another vertex set (near-coplanar points) on 1 G1, 5 Talos, 3 GR1T2 and 2 GR3
+    links."""
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     if len(v) < 2:
         return v.copy()
