@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -44,12 +45,15 @@ def test_a_partial_table_keeps_the_other_defaults_of_retarget_settings():
     ('[contacts]\ntau = "x"\n', "contacts.tau"),
     ("[targets]\nchunk_size = 1.5\n", "targets.chunk_size"),
     ("[selection]\nleg_normal_scale = -1.0\n", "selection.leg_normal_scale"),
+    ('[solver.qp]\nbackend = "osqp"\n', "[solver.qp] QPSettings.backend must be one of proxsuite, daqp"),
+    ("[solver.qp]\ndamping = -1.0\n", "[solver.qp] QPSettings.damping"),
 ])
 def test_bad_settings_are_config_errors(tmp_path, text, word):
     p = tmp_path / "bad.toml"
     p.write_text(text)
-    with pytest.raises(ConfigError, match=word.replace(".", r"\.")):
+    with pytest.raises(ConfigError, match=re.escape(word)) as err:
         RetargetSettings.from_toml(p)
+    assert str(p) in str(err.value)  # the message names the file
 
 
 def test_missing_file(tmp_path):

@@ -433,8 +433,8 @@ def _build(cls, data, source: str, prefix: str, base):
         kwargs[key] = _coerce(value, tp, source, prefix + key)
     try:
         return dataclasses.replace(base, **kwargs)
-    except ConfigError:
-        raise
+    except ConfigError as exc:  # a dataclass's own check: say which file and table
+        raise ConfigError(f"{source}: [{prefix.rstrip('.') or 'root'}] {exc}") from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: invalid [{prefix.rstrip('.') or 'root'}] settings ({exc})") from None
 
