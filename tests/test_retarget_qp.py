@@ -1,6 +1,11 @@
-"""StepQP: known answers (unconstrained, box, rows, trust region), reuse, padding and fallbacks."""
+"""StepQP: known answers (unconstrained, box, rows, trust region), reuse, padding and fallbacks.
+
+The tests of what the step is (its known answers and fallbacks) run on both backends
+(``backend``); those of how ProxSuite gets there (working set, solver reuse) on ProxSuite."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -9,6 +14,7 @@ from scipy.optimize import lsq_linear, minimize
 from umr_pin.errors import ConfigError
 from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.qp import (
+    BACKENDS,
     WORKING_SET_SIZES,
     FLAG_FALLBACK,
     FLAG_RELAXED,
@@ -19,6 +25,16 @@ from umr_pin.retarget.qp import (
 
 NV = 35
 NO_TRUST = QPSettings(trust_radius=np.inf, max_rows=40)
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request) -> str:
+    return request.param
+
+
+def on(backend: str, settings: QPSettings = NO_TRUST) -> QPSettings:
+    """``settings`` with the QP backend ``backend``."""
+    return dataclasses.replace(settings, backend=backend)
 
 
 def problem(rng, m=120, scale=1.0):
@@ -36,9 +52,9 @@ def lm_reference(r, J, mask, eta, mu=0.01):
     return d
 
 
-def test_unconstrained_and_box(rng):
+def test_unconstrained_and_box(backend, rng):
     r, J = problem(rng)
-    qp = StepQP(NV, settings=NO_TRUST)
+    qp = StepQP(NV, settings=on(backend))
     res = qp.solve(r, J)
     np.testing.assert_allclose(res.dq, -np.linalg.solve(J.T @ J + 0.01 * np.eye(NV), J.T @ r), atol=1e-8)
     assert res.flags == 0 and res.lam == 0.0
@@ -51,12 +67,12 @@ def test_unconstrained_and_box(rng):
     assert np.any(np.isclose(np.abs(res.dq[6:]), 0.05))  # some bounds are active
 
 
-def test_inequality_rows_match_slsqp(rng):
+def test_inequality_rows_match_slsqp(backend, rng):
     r, J = problem(rng, scale=0.3)
     C = rng.normal(size=(10, NV))
     rows = [ConstraintRows(C[:6], np.full(6, 0.2), np.full(6, np.inf), "a"),
             ConstraintRows(C[6:], np.full(4, -np.inf), np.full(4, -0.1), "b")]
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=rows)
     H, g = J.T @ J + 0.01 * np.eye(NV), J.T @ r
     cons = [{"type": "ineq", "fun": lambda x: C[:6] @ x - 0.2, "jac": lambda x: C[:6]},
             {"type": "ineq", "fun": lambda x: -0.1 - C[6:] @ x, "jac": lambda x: -C[6:]}]
@@ -66,7 +82,7 @@ def test_inequality_rows_match_slsqp(rng):
     assert min(rows[0].violation(res.dq), rows[1].violation(res.dq)) <= 1e-6
 
 
-def test_minimum_norm_step_back_inside_rows_meets_the_kkt_conditions(rng):
+def test_minimum_norm_step_back_inside_rows_meets_the_kkt_conditions(backend, rng):
     """min 1/2 ||dq||^2 (the final projection's first step: g = 0) under rows A dq >= b along one
     direction (a foot's floor heights).  ProxSuite's residual tests alone accepted multipliers on
     rows left slack: all of 50 such problems ended "solved" 0.6 mm - 2.6 cm from the minimiser with
@@ -76,7 +92,7 @@ def test_minimum_norm_step_back_inside_rows_meets_the_kkt_conditions(rng):
         A = 0.1 * rng.normal(size=(15, NV))
         A[:, 2] += 1.0
         b = rng.uniform(-0.05, 0.05, 15)
-        dq = StepQP(NV, settings=NO_TRUST).solve_normal(np.eye(NV), np.zeros(NV),
+        dq = StepQP(NV, settings=on(backend)).solve_normal(np.eye(NV), np.zeros(NV),
                                                          rows=[ConstraintRows(A, b, np.full(15, np.inf))]).dq
         slack = A @ dq - b
         assert slack.min() > -1e-6
@@ -87,9 +103,33 @@ def test_minimum_norm_step_back_inside_rows_meets_the_kkt_conditions(rng):
         assert lam.min() > -1e-6
 
 
-def test_trust_region_is_the_lm_solution(rng):
+def test_degenerate_rows_and_a_box_give_the_kkt_point(backend, rng):
+    """40 rows in a 3-dimensional span (the floor heights of one foot's sole points depend on its
+    vertical velocity and two tilt rates only), 20 of them tight at a feasible point, and a box:
+    the step is the minimiser (SLSQP's) although its active rows are linearly dependent."""
+    lb, ub = np.full(NV, -0.3), np.full(NV, 0.3)
+    lb[:6], ub[:6] = -np.inf, np.inf
+    for _ in range(3):
+        r, J = problem(rng, scale=2.0)
+        A = rng.normal(size=(40, 3)) @ rng.normal(size=(3, NV))
+        x0 = rng.uniform(-0.05, 0.05, NV)
+        lower = A @ x0
+        lower[20:] -= rng.uniform(0.0, 0.02, 20)
+        rows = [ConstraintRows(A, lower, np.full(40, np.inf), "floor", ids=np.arange(40))]
+        got = StepQP(NV, settings=on(backend)).solve(r, J, lb, ub, rows)
+        H, g = J.T @ J + 0.01 * np.eye(NV), J.T @ r
+        ref = minimize(lambda x: 0.5 * x @ H @ x + g @ x, x0, jac=lambda x: H @ x + g, method="SLSQP",
+                       bounds=list(zip(np.where(np.isinf(lb), None, lb), np.where(np.isinf(ub), None, ub))),
+                       constraints=[{"type": "ineq", "fun": lambda x: A @ x - lower, "jac": lambda x: A}],
+                       options={"ftol": 1e-15, "maxiter": 1000}).x
+        assert got.flags == 0 and rows[0].violation(got.dq) <= 1e-6
+        assert np.all(got.dq >= lb - 1e-7) and np.all(got.dq <= ub + 1e-7)
+        np.testing.assert_allclose(got.dq, ref, atol=1e-5)
+
+
+def test_trust_region_is_the_lm_solution(backend, rng):
     r, J = problem(rng, scale=3.0)
-    qp = StepQP(NV, settings=QPSettings(max_rows=8))
+    qp = StepQP(NV, settings=on(backend, QPSettings(max_rows=8)))
     res = qp.solve(r, J)
     norm = np.linalg.norm(res.dq[6:])
     assert res.flags == FLAG_TRUST_REGION and 0.4 * 0.98 <= norm <= 0.4 + 1e-9
@@ -178,54 +218,54 @@ def test_next_working_set_starts_from_the_rows_that_carry_a_multiplier(monkeypat
     assert next_start() == [3, 4]
 
 
-def test_infeasible_rows_fall_back_to_slack(rng):
+def test_infeasible_rows_fall_back_to_slack(backend, rng):
     r, J = problem(rng, scale=0.1)
     e0 = np.zeros((1, NV))
     e0[0, 10] = 1.0
     rows = [ConstraintRows(np.vstack([e0, e0]), np.array([0.3, -np.inf]), np.array([np.inf, 0.1]), "clash")]
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=rows)
     assert res.flags & FLAG_FALLBACK and res.flags & FLAG_RELAXED
     assert np.all(np.isfinite(res.dq)) and 0.1 - 1e-3 <= res.dq[10] <= 0.3 + 1e-3
     assert res.slack.shape == (2,) and np.abs(res.slack).max() > 0.05
 
 
-def test_optional_rows_give_way_only_as_far_as_the_hard_rows_need(rng):
+def test_optional_rows_give_way_only_as_far_as_the_hard_rows_need(backend, rng):
     r, J = problem(rng, scale=0.1)
     e = np.zeros((1, NV))
     e[0, 10] = 1.0
     hard = ConstraintRows(e, np.array([0.3]), np.array([np.inf]), "floor")
     # two optional rows: one clashes with the hard row, the other holds dq[11] 0.1 away from where
     # the hard row alone puts it (compatible with the hard row)
-    dropped = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard])
+    dropped = StepQP(NV, settings=on(backend)).solve(r, J, rows=[hard])
     c = dropped.dq[11] + 0.1
     f = np.zeros((1, NV))
     f[0, 11] = 1.0
     wish = ConstraintRows(np.vstack([e, f]), np.array([-0.01, c - 0.01]), np.array([0.01, c + 0.01]), "no_slip",
                           optional=True)
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, wish])
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=[hard, wish])
     assert res.flags == FLAG_RELAXED and not res.flags & FLAG_FALLBACK  # no slack on the hard rows
     assert res.dq[10] >= 0.3 - 1e-6  # the hard row holds; the clashing wish gives way ...
     assert res.dq[10] <= 0.3 + 1e-3  # ... only as far as it must
     assert abs(res.dq[11] - c) <= 0.01 + 1e-3  # and the compatible wish still holds (dropping lost it)
     # compatible optional rows are kept
     ok = ConstraintRows(e, np.array([0.3]), np.array([0.31]), "no_slip", optional=True)
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=[hard, ok])
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=[hard, ok])
     assert res.flags == 0 and 0.3 - 1e-6 <= res.dq[10] <= 0.31 + 1e-6
 
 
-def test_unrelaxable_infeasible_gives_zero_step(rng):
+def test_unrelaxable_infeasible_gives_zero_step(backend, rng):
     r, J = problem(rng, scale=0.1)
     e0 = np.zeros((2, NV))
     e0[:, 10] = 1.0
     rows = [ConstraintRows(e0, np.array([0.3, -np.inf]), np.array([np.inf, 0.1]), "hard", relaxable=False)]
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=rows)
     assert res.flags == FLAG_FALLBACK and not res.dq.any()
 
 
-def test_too_many_rows_are_dropped_not_fatal(rng, caplog):
+def test_too_many_rows_are_dropped_not_fatal(backend, rng, caplog):
     r, J = problem(rng, scale=0.1)
     rows = [ConstraintRows(np.zeros((50, NV)), np.full(50, -1.0), np.full(50, np.inf), "many")]
-    res = StepQP(NV, settings=NO_TRUST).solve(r, J, rows=rows)
+    res = StepQP(NV, settings=on(backend)).solve(r, J, rows=rows)
     assert res.flags == 0 and "dropped" in caplog.text
 
 
@@ -234,6 +274,8 @@ def test_settings_validation():
         QPSettings(damping=-1.0)
     with pytest.raises(ConfigError, match="eps_gap"):
         QPSettings(eps_gap=0.0)
+    with pytest.raises(ConfigError, match="backend must be one of proxsuite, daqp"):
+        QPSettings(backend="osqp")
 
 
 def test_alternating_row_sets_never_fall_back(g1_urdf):

@@ -91,6 +91,20 @@ def test_same_output_twice_and_round_trip(scene, sequential, tmp_path):
     assert np.array_equal(loaded.frame_flags, res.frame_flags)
 
 
+def test_the_daqp_backend_recovers_the_known_trajectory_and_repeats(scene, sequential):
+    base = RetargetSettings()
+    s = dataclasses.replace(base, solver=dataclasses.replace(
+        base.solver, qp=dataclasses.replace(base.solver.qp, backend="daqp")))
+    a, b = (Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull).run(
+        scene.motion, progress=False) for _ in range(2))
+    joint_rms, point_max = _errors(scene, a.qpos)
+    assert joint_rms < 0.05 and point_max < 0.01, (joint_rms, point_max)
+    assert np.array_equal(a.qpos, b.qpos) and (a.frame_flags & 1 == 0).all()
+    assert a.settings["solver"]["qp"]["backend"] == "daqp"
+    # the same steps as ProxSuite's to its tolerances
+    assert np.abs(a.qpos[:, 7:] - sequential[1].qpos[:, 7:]).max() < 1e-3
+
+
 def test_bidirectional_recovers_and_frame_subset(scene):
     s = RetargetSettings(mode="bidirectional")
     rt = Retargeter(scene.robot, scene.corr, s, collision_set=scene.cs, floor_hull=scene.hull)
