@@ -129,6 +129,9 @@ def section_stage2(quick: bool, corr) -> dict:
     out.update(bench_targets(corr=corr))
     out.update(bench_stage2(n, "sequential", corr=corr))
     out.update(bench_stage2(n, "bidirectional", corr=corr))
+    # the other QP backend (QPSettings.backend = "daqp"), without the split
+    out.update(bench_stage2(n, "sequential", split=False, corr=corr, backend="daqp"))
+    out.update(bench_stage2(n, "bidirectional", split=False, corr=corr, backend="daqp"))
     return out
 
 
@@ -311,6 +314,10 @@ def headline(res: dict) -> list[tuple[str, float | None, str, str, float, float 
         if s2.get("bidirectional_forked"):
             rows.append(("Stage II bidirectional (with source), one process",
                          s2.get("bidirectional_one_process_fps_with_source"), "FPS", ">=", 300.0, None))
+        for mode in ("sequential", "bidirectional"):
+            if f"{mode}_daqp_fps_with_source" in s2:
+                rows.append((f"Stage II {mode} (with source), DAQP backend", s2[f"{mode}_daqp_fps_with_source"], "FPS",
+                             ">=", 600.0 if mode == "sequential" else 300.0, None))
         pose_ms = s2.get("sequential_source_vertices_ms_per_frame")
         tgt_fps = s2.get("targets_fps")
         if pose_ms and tgt_fps:
