@@ -49,8 +49,10 @@ one), no multiplier-sign or duality-gap test (an active-set solution is a KKT po
 tolerances, ``primal_tol = eps_abs``).  On the 420 step QPs of a G1 demo pass (285 rows, 24 active
 at the median, 56 at most): 0.12 ms per QP against 1.09 ms for ProxSuite's working-set loop
 (1.4 ProxSuite runs each), and its answers lie lower: objective below ProxSuite's on 401 of 420,
-by up to 8e-5, ProxSuite's steps up to 5.7e-4 away (its solutions satisfy its residual tests
-off the minimiser; constraint violation <= 1e-6 for both).  The G1 demo, 6 alternated pairs:
+by up to 7e-5, ProxSuite's steps up to 5.7e-4 away, constraint violation <= 1e-6 for both.  The
+worst two are warm-started solves that end with 2 or 3 rows at their bound which the minimiser
+leaves slack, inside the relative duality-gap tolerance; a cold ProxSuite solve of either over
+every row lands within 1e-5 of DAQP's step.  The G1 demo, 6 alternated pairs:
 75-96 against 69-82 frames/s (3-32 % faster, median 17 %), joints within 8.5e-4 rad (RMS 1.9e-5) of
 ProxSuite's, the same bits under other hash seeds.  A DAQP warm start (the previous problem's
 active rows, ``sense = 1``) took as many iterations, so the solves are cold.
