@@ -122,16 +122,15 @@ def real_g1_correspondence():
 
 def section_stage2(quick: bool, corr) -> dict:
     """Stage II FPS on G1 (sequential and bidirectional, split) and the target computation alone."""
-    from bench_retarget import bench_stage2, bench_targets
+    from bench_retarget import bench_backends, bench_stage2, bench_targets
 
     n = 40 if quick else None
     out = {"correspondence": getattr(corr, "key", "?"), "n_frames_limit": n}
     out.update(bench_targets(corr=corr))
     out.update(bench_stage2(n, "sequential", corr=corr))
     out.update(bench_stage2(n, "bidirectional", corr=corr))
-    # the other QP backend (QPSettings.backend = "daqp"), without the split
-    out.update(bench_stage2(n, "sequential", split=False, corr=corr, backend="daqp"))
-    out.update(bench_stage2(n, "bidirectional", split=False, corr=corr, backend="daqp"))
+    # the QP backends (QPSettings.backend) against each other, in interleaved runs
+    out.update(bench_backends(n, corr=corr))
     return out
 
 
@@ -315,9 +314,11 @@ def headline(res: dict) -> list[tuple[str, float | None, str, str, float, float 
             rows.append(("Stage II bidirectional (with source), one process",
                          s2.get("bidirectional_one_process_fps_with_source"), "FPS", ">=", 300.0, None))
         for mode in ("sequential", "bidirectional"):
-            if f"{mode}_daqp_fps_with_source" in s2:
-                rows.append((f"Stage II {mode} (with source), DAQP backend", s2[f"{mode}_daqp_fps_with_source"], "FPS",
-                             ">=", 600.0 if mode == "sequential" else 300.0, None))
+            for backend, name in (("proxsuite", "ProxSuite"), ("daqp", "DAQP")):
+                if f"{mode}_{backend}_interleaved_fps" in s2:
+                    rows.append((f"Stage II {mode} (with source), QP backend {name}, interleaved runs",
+                                 s2[f"{mode}_{backend}_interleaved_fps"], "FPS", ">=",
+                                 600.0 if mode == "sequential" else 300.0, None))
         pose_ms = s2.get("sequential_source_vertices_ms_per_frame")
         tgt_fps = s2.get("targets_fps")
         if pose_ms and tgt_fps:

@@ -339,18 +339,8 @@ def _split_targets():
             (Retargeter, "lock_contacts", "contact_lock")]
 
 
-def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True,
-                 corr=None, backend: str = "proxsuite") -> dict[str, float]:
-    """Stage II on G1 with the built-in demo (segmented, 456 selected points), floor and
-    self-collision on, one thread.  Returns frames/s of the whole run (targets, contacts, passes,
-    filter, projection) and the split in ms per frame.  ``corr``: a trained correspondence (default:
-    the :func:`nearest_correspondence` stand-in); ``backend``: the step QP's (``QPSettings.backend``;
-    keys ``{mode}_{backend}_...`` for another than the default)."""
-    import dataclasses
-    import time
-
-    from umr_pin.retarget.retargeter import Retargeter
-    from umr_pin.retarget.settings import RetargetSettings
+def _g1_demo(n_frames: int | None, corr):
+    """(G1, the built-in demo (its first ``n_frames``), ``corr`` or the :func:`nearest_correspondence` stand-in)."""
     from umr_pin.robot.model import RobotModel
     from umr_pin.sources.demo import demo_motion
 
@@ -358,10 +348,23 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
     motion = demo_motion()
     if n_frames is not None:
         motion = motion.with_frames(np.arange(min(n_frames, motion.n_frames)))
-    corr = nearest_correspondence(robot, motion) if corr is None else corr
+    return robot, motion, nearest_correspondence(robot, motion) if corr is None else corr
+
+
+def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: bool = True,
+                 corr=None) -> dict[str, float]:
+    """Stage II on G1 with the built-in demo (segmented, 456 selected points), floor and
+    self-collision on, one thread.  Returns frames/s of the whole run (targets, contacts, passes,
+    filter, projection) and the split in ms per frame.  ``corr``: a trained correspondence (default:
+    the :func:`nearest_correspondence` stand-in)."""
+    import dataclasses
+    import time
+
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.retarget.settings import RetargetSettings
+
+    robot, motion, corr = _g1_demo(n_frames, corr)
     settings = dataclasses.replace(RetargetSettings(), mode=mode)
-    settings = dataclasses.replace(settings, solver=dataclasses.replace(
-        settings.solver, qp=dataclasses.replace(settings.solver.qp, backend=backend)))
     rt = Retargeter(robot, corr, settings)
     sp = _Split()
     passes = 2 if mode == "bidirectional" else 1
@@ -390,23 +393,22 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
         res = rt.run(motion, progress=False)
         wall = min(wall, time.perf_counter() - t0)
     out = {}
-    key = mode if backend == RetargetSettings().solver.qp.backend else f"{mode}_{backend}"
     if mode == "bidirectional":
         from umr_pin.retarget.forked import fork_helps
 
-        out[f"{key}_forked"] = float(fork_helps())  # then one pass's posing is on the wall clock's path
+        out["bidirectional_forked"] = float(fork_helps())  # then one pass's posing is on the wall clock's path
         wall1 = np.inf
         for _ in range(2):
             t0 = time.perf_counter()
             rt.run(motion, progress=False, parallel=False)
             wall1 = min(wall1, time.perf_counter() - t0)
-        out[f"{key}_one_process_fps_with_source"] = T / wall1
-    on_path = 1 if out.get(f"{key}_forked") else passes
-    out |= {f"{key}_fps_with_source": T / wall, f"{key}_fps_without_source": T / max(wall - t_src * on_path, 1e-9),
-           f"{key}_frames": float(T), f"{key}_selected_points": float(len(rt.selection)),
-           f"{key}_source_vertices_ms_per_frame": t_src / T * 1e3,
-           f"{key}_iterations_per_frame": float(np.mean(res.extras["iterations"])),
-           f"{key}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
+        out["bidirectional_one_process_fps_with_source"] = T / wall1
+    on_path = 1 if out.get("bidirectional_forked") else passes
+    out |= {f"{mode}_fps_with_source": T / wall, f"{mode}_fps_without_source": T / max(wall - t_src * on_path, 1e-9),
+           f"{mode}_frames": float(T), f"{mode}_selected_points": float(len(rt.selection)),
+           f"{mode}_source_vertices_ms_per_frame": t_src / T * 1e3,
+           f"{mode}_iterations_per_frame": float(np.mean(res.extras["iterations"])),
+           f"{mode}_flagged_frames": float(np.count_nonzero(res.frame_flags))}
     if split:  # one more run with exclusive timers around the parts (adds ~1 us per wrapped call),
         # in one process (a forked pass's timers would stay in the child)
         for owner, name, label in _split_targets():
@@ -416,10 +418,40 @@ def bench_stage2(n_frames: int | None = None, mode: str = "sequential", split: b
         wall_split = time.perf_counter() - t0
         sp.restore()
         for k, v in sp.total.items():
-            out[f"{key}_split_{k}_ms_per_frame"] = v / T * 1e3
+            out[f"{mode}_split_{k}_ms_per_frame"] = v / T * 1e3
         accounted = sum(sp.total.values()) + t_src * passes
-        out[f"{key}_split_source_vertices_ms_per_frame"] = t_src * passes / T * 1e3
-        out[f"{key}_split_other_python_ms_per_frame"] = (wall_split - accounted) / T * 1e3
+        out[f"{mode}_split_source_vertices_ms_per_frame"] = t_src * passes / T * 1e3
+        out[f"{mode}_split_other_python_ms_per_frame"] = (wall_split - accounted) / T * 1e3
+    return out
+
+
+def bench_backends(n_frames: int | None = None, corr=None, rounds: int = 3,
+                   modes: tuple[str, ...] = ("sequential", "bidirectional")) -> dict[str, float]:
+    """Stage II on G1 with the built-in demo on each QP backend (``QPSettings.backend``), runs
+    interleaved (ProxSuite, DAQP, ProxSuite, ...; best of ``rounds`` each): on a shared machine two
+    runs minutes apart differ by more than the backends do.  Keys ``{mode}_{backend}_interleaved_fps``."""
+    import dataclasses
+    import time
+
+    from umr_pin.retarget.qp import BACKENDS
+    from umr_pin.retarget.retargeter import Retargeter
+    from umr_pin.retarget.settings import RetargetSettings
+
+    robot, motion, corr = _g1_demo(n_frames, corr)
+    out = {}
+    for mode in modes:
+        base = dataclasses.replace(RetargetSettings(), mode=mode)
+        rts = {b: Retargeter(robot, corr, dataclasses.replace(base, solver=dataclasses.replace(
+            base.solver, qp=dataclasses.replace(base.solver.qp, backend=b)))) for b in BACKENDS}
+        best = dict.fromkeys(BACKENDS, np.inf)
+        for rt in rts.values():  # warm-up: first-run caches
+            rt.run(motion, progress=False)
+        for _ in range(rounds):
+            for b, rt in rts.items():
+                t0 = time.perf_counter()
+                rt.run(motion, progress=False)
+                best[b] = min(best[b], time.perf_counter() - t0)
+        out |= {f"{mode}_{b}_interleaved_fps": motion.n_frames / t for b, t in best.items()}
     return out
 
 
