@@ -185,6 +185,11 @@ def bench(seed: int = 0) -> dict[str, float]:
     qp_tr.solve(r_big, J, lb, ub, rows)
     out["qp_warm_trust_active"] = best_ms(lambda: qp_tr.solve(r_big, J, lb, ub, rows))
     out["qp_trust_solves"] = float(qp_tr.solve(r_big, J, lb, ub, rows).solves)
+    # the DAQP backend (cold by design) on the same problems
+    qp_daqp = StepQP(model.nv, settings=QPSettings(trust_radius=np.inf, backend="daqp"))
+    out["qp_daqp_no_trust"] = best_ms(lambda: qp_daqp.solve(r * rng.uniform(0.9, 1.1), J, lb, ub, rows))
+    qp_daqp_tr = StepQP(model.nv, settings=QPSettings(backend="daqp"))
+    out["qp_daqp_trust_active"] = best_ms(lambda: qp_daqp_tr.solve(r_big, J, lb, ub, rows))
 
     solver = FrameSolver(model, lim)
     solver.solve(q, blocks, cons, points=sel)
