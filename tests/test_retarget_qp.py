@@ -358,16 +358,25 @@ def test_trust_region_with_rows_matches_the_cone_problem(rng):
     np.testing.assert_allclose(res.dq, ref, atol=2e-3)
 
 
-def test_multiplier_signs_against_infinite_bounds_are_caught():
+def test_multipliers_against_infinite_or_inactive_bounds_are_caught():
     from umr_pin.retarget.qp import _signs_agree
 
     inf = np.inf
     lo, up = np.array([0.0, -inf]), np.array([inf, 1.0])
     lb, ub = np.array([-1.0]), np.array([inf])
-    assert _signs_agree(np.array([-2.0, 3.0, -0.5]), lo, up, lb, ub)  # each pushes against a finite bound
-    assert not _signs_agree(np.array([2.0, 3.0, 0.0]), lo, up, lb, ub)  # row 0 pushes against +inf
-    assert not _signs_agree(np.array([0.0, -3.0, 0.0]), lo, up, lb, ub)  # row 1 against -inf
-    assert not _signs_agree(np.array([0.0, 0.0, 1.0]), lo, up, lb, ub)  # the box entry against +inf
-    assert _signs_agree(np.array([1e-9, 0.0, 0.0]), lo, up, lb, ub)  # below the relative tolerance
-    assert _signs_agree(np.array([-2.0, 3.0]), lo, up, None, None)  # no box: rows only
-    assert not _signs_agree(np.array([2.0, 0.0]), lo, up, None, None)
+    at = np.array([0.0, 1.0, -1.0])  # every row and the box entry at its finite bound
+    assert _signs_agree(np.array([-2.0, 3.0, -0.5]), at, lo, up, lb, ub)  # each pushes against it
+    assert not _signs_agree(np.array([2.0, 3.0, 0.0]), at, lo, up, lb, ub)  # row 0 pushes against +inf
+    assert not _signs_agree(np.array([0.0, -3.0, 0.0]), at, lo, up, lb, ub)  # row 1 against -inf
+    assert not _signs_agree(np.array([0.0, 0.0, 1.0]), at, lo, up, lb, ub)  # the box entry against +inf
+    assert _signs_agree(np.array([1e-9, 0.0, 0.0]), at, lo, up, lb, ub)  # below the relative tolerance
+    assert _signs_agree(np.array([-2.0, 3.0]), at[:2], lo, up, None, None)  # no box: rows only
+    assert not _signs_agree(np.array([2.0, 0.0]), at[:2], lo, up, None, None)
+    # a band (a held point's no-slip rows): the multiplier must push against the side the row is at
+    blo, bup = np.array([-3e-4]), np.array([3e-4])
+    assert _signs_agree(np.array([-1.0]), np.array([-3e-4]), blo, bup, None, None)  # at lower, pushing up
+    assert not _signs_agree(np.array([1.0]), np.array([-3e-4]), blo, bup, None, None)  # at lower, "upper" sign
+    assert not _signs_agree(np.array([-1.0]), np.array([0.0]), blo, bup, None, None)  # inside the band
+    assert _signs_agree(np.array([-1.0]), np.array([-3e-4 + 5e-7]), blo, bup, None, None)  # within MULTIPLIER_NEAR
+    # a row that is not at its bound: its multiplier pushes against nothing
+    assert not _signs_agree(np.array([-2.0, 0.0]), np.array([0.5, 0.0]), lo, up, None, None)

@@ -26,9 +26,9 @@ solve finds violated or active, padded to one of a few fixed sizes (``-inf <= 0 
 size one reused object; without it every solve has ``max_rows`` rows.  The working set carries the
 joint limits too, as rows after the stacked ones (:meth:`StepQP._box_rows`), so a solve has no
 ProxSuite box (2 nv bounds in every solve): on recorded G1 steps 0.30 instead of 0.34 ms per
-ProxSuite run.  A warm solve whose
-multipliers push against an infinite bound is redone cold (:func:`_signs_agree`: ProxSuite can keep
-such a multiplier and report "solved" off the minimiser).
+ProxSuite run.  A warm solve with a multiplier that pushes against a bound which is infinite or
+not active is redone cold (:func:`_signs_agree`: ProxSuite can keep such a multiplier and report
+"solved" off the minimiser).
 
 Fallbacks (a QP failure never kills a clip), reported as bit flags:
   0. with the ``optional`` rows soft (flag 4), when there are any: a slack on each of them with
@@ -48,14 +48,12 @@ every row and the joint limits as its simple bounds, cold, no working set (its o
 one), no multiplier-sign or duality-gap test (an active-set solution is a KKT point up to its
 tolerances, ``primal_tol = eps_abs``).  On the 420 step QPs of a G1 demo pass (285 rows, 24 active
 at the median, 56 at most): 0.12 ms per QP against 1.09 ms for ProxSuite's working-set loop
-(1.4 ProxSuite runs each), and its answers lie lower: objective below ProxSuite's on 401 of 420,
-by up to 7e-5, ProxSuite's steps up to 5.7e-4 away, constraint violation <= 1e-6 for both.  The
-worst two are warm-started solves that end with 2 or 3 rows at their bound which the minimiser
-leaves slack, inside the relative duality-gap tolerance; a cold ProxSuite solve of either over
-every row lands within 1e-5 of DAQP's step.  The G1 demo, 6 alternated pairs:
-75-96 against 69-82 frames/s (3-32 % faster, median 17 %), joints within 8.5e-4 rad (RMS 1.9e-5) of
-ProxSuite's, the same bits under other hash seeds.  A DAQP warm start (the previous problem's
-active rows, ``sense = 1``) took as many iterations, so the solves are cold.
+(1.4 ProxSuite runs each).  Against the exact minimisers (DAQP at ``primal_tol`` 1e-9) DAQP's
+steps lie within 2.6e-5 and ProxSuite's within 1.1e-4, objective at most 6e-6 above (5.7e-4 and
+7e-5 until warm solves with a multiplier against a bound the row is not at were redone cold,
+:func:`_signs_agree`).  The G1 demo, 6 alternated pairs: 75-96 against 69-82 frames/s (3-32 %
+faster, median 17 %), the same bits under other hash seeds.  A DAQP warm start (the previous
+problem's active rows, ``sense = 1``) took as many iterations, so the solves are cold.
 """
 
 from __future__ import annotations
@@ -94,8 +92,11 @@ WORKING_SET_ADD = 8
 WORKING_SET_NEAR = 1e-4
 WORKING_SET_MULTIPLIER = 1e-6
 
-#: Largest multiplier tolerated against an infinite bound, relative to the largest multiplier.
+#: Largest multiplier tolerated against a bound that is infinite or not active, relative to the
+#: largest multiplier; a bound counts as active within MULTIPLIER_NEAR (m or rad; ProxSuite's
+#: primal tolerance is eps_abs = 1e-7).
 DUAL_SIGN_TOL = 1e-6
+MULTIPLIER_NEAR = 1e-6
 
 #: The QP backends (:attr:`QPSettings.backend`).
 BACKENDS = ("proxsuite", "daqp")
@@ -244,8 +245,8 @@ class _Solver:
         self.initialised = False
 
     def solve(self, H, g, C, lo, up, lb, ub) -> tuple[np.ndarray, str, bool]:
-        """Warm-started solve; a failed warm solve (or one whose multipliers have the wrong sign,
-        :func:`_signs_agree`) is retried once on a fresh, equilibrated object."""
+        """Warm-started solve; a failed warm solve (or one with a multiplier against a bound that is
+        infinite or not active, :func:`_signs_agree`) is retried once on a fresh, equilibrated object."""
         warm = self.initialised
         x, status, ok = self._run(H, g, C, lo, up, lb, ub, self.settings.preconditioner, check_signs=warm)
         self.stats["solves"] += 1
@@ -273,9 +274,12 @@ class _Solver:
         status = out.name
         x = np.array(self.qp.results.x, dtype=float)
         ok = out == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
-        if ok and check_signs and not _signs_agree(self.qp.results.z, lo, up, lb, ub):
-            ok, status = False, "PROXQP_SOLVED with a multiplier against an infinite bound"
-            self.stats["sign_failures"] += 1
+        if ok and check_signs:
+            values = C @ x if lb is None or not self.box else np.concatenate([C @ x, x])
+            if not _signs_agree(self.qp.results.z, values, lo, up, lb if self.box else None,
+                                ub if self.box else None):
+                ok, status = False, "PROXQP_SOLVED with a multiplier against a bound it is not at"
+                self.stats["sign_failures"] += 1
         if not ok:
             self._fresh()  # a failed run poisons the warm start of the next call
         return x, status, ok
@@ -628,19 +632,26 @@ class StepQP:
         return StepResult(best[0], FLAG_TRUST_REGION, float(lam_hi), solves, best[2], best[1])
 
 
-def _signs_agree(z, lo, up, lb, ub, tol: float = DUAL_SIGN_TOL) -> bool:
-    """Whether the multipliers ``z`` (rows, then box) push only against finite bounds.
+def _signs_agree(z, values, lo, up, lb, ub, tol: float = DUAL_SIGN_TOL, near: float = MULTIPLIER_NEAR) -> bool:
+    """Whether each multiplier of ``z`` (rows, then box) pushes against a bound that is finite and
+    active at the solution: ``values`` are ``C x`` (then ``x`` with a box).
 
     ProxSuite's convention: z < 0 at an active lower bound, z > 0 at an active upper bound.  A warm
     start that hands a row the multiplier of a row bounded on the other side can end "solved" with
     that multiplier kept (one iteration, small residuals) at a point that is not the minimiser: up
-    to 1e-3 rad off, objective 4.5e-4 too high, on a test sequence of related problems.
+    to 1e-3 rad off, objective 4.5e-4 too high, on a test sequence of related problems, where the
+    other side was infinite.  Where it is finite (a held point's no-slip band, 0.67 mm wide at 30
+    frames/s; once a joint limit) the multiplier pushed the row against the bound it was not at,
+    within the relative duality-gap tolerance: G1 demo steps up to 5.7e-4 away from the minimiser
+    (22 such warm solves a run, now redone cold at no cost in speed: the run's joints within
+    8.4e-5 rad of DAQP's instead of 8.5e-4).
     """
     z = np.asarray(z, dtype=float)
     lower = lo if lb is None else np.concatenate([lo, lb])
     upper = up if ub is None else np.concatenate([up, ub])
     tol = tol * max(1.0, float(np.abs(z).max(initial=0.0)))
-    return not bool(np.any((z > tol) & np.isinf(upper)) or np.any((z < -tol) & np.isinf(lower)))
+    at_upper, at_lower = upper - values <= near, values - lower <= near  # False at an infinite bound
+    return not bool(np.any((z > tol) & ~at_upper) or np.any((z < -tol) & ~at_lower))
 
 
 def _with_flags(res: StepResult, flags: int) -> StepResult:
