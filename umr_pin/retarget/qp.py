@@ -263,7 +263,7 @@ class _Solver:
 
     def _run(self, H, g, C, lo, up, lb, ub, precondition: bool,
              check_signs: bool = False) -> tuple[np.ndarray, str, bool]:
-        box = (lb, ub) if self.box else ()
+        box = (lb, ub) if self.box and lb is not None else ()
         if not self.initialised:
             self.qp.init(H, g, None, None, C, lo, up, *box, compute_preconditioner=precondition)
             self.initialised = True
@@ -275,9 +275,8 @@ class _Solver:
         x = np.array(self.qp.results.x, dtype=float)
         ok = out == proxqp.QPSolverOutput.PROXQP_SOLVED and bool(np.isfinite(x).all())
         if ok and check_signs:
-            values = C @ x if lb is None or not self.box else np.concatenate([C @ x, x])
-            if not _signs_agree(self.qp.results.z, values, lo, up, lb if self.box else None,
-                                ub if self.box else None):
+            values = np.concatenate([C @ x, x]) if box else C @ x  # the rows' values, then the box's
+            if not _signs_agree(self.qp.results.z, values, lo, up, *(box or (None, None))):
                 ok, status = False, "PROXQP_SOLVED with a multiplier against a bound it is not at"
                 self.stats["sign_failures"] += 1
         if not ok:
