@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from umr_pin.errors import InputError
 from umr_pin.retarget.ground import GroundAnchors, GroundContact, NoSlipRows
 from umr_pin.retarget.points import BoundPoints
 
@@ -76,6 +77,35 @@ def test_no_slip_rows_hold_xy_with_exact_jacobians_and_a_few_points_per_link(g1,
     assert NoSlipRows(points, np.arange(15), kin.positions, tol=0.001).violation(data) == pytest.approx(-0.001, abs=1e-12)
     assert block.violation(data) == pytest.approx(0.02 - 0.001, abs=1e-12)  # start is 2 cm off in y
 
+
+
+def test_no_slip_rows_take_one_band_per_point(g1, rng):
+    """A (K,) ``tol`` (the slip bounds) follows the points the spread keeps, into the rows' bounds,
+    the band test and the first-n restriction; a wrong shape or a negative width is an InputError."""
+    data = g1.createData()
+    jid = np.array([5] * 12 + [9] * 3)
+    points = BoundPoints(jid, rng.normal(size=(15, 3)) * 0.1, rng.normal(size=(15, 3)))
+    q = pin.randomConfiguration(g1, -np.ones(g1.nq), np.ones(g1.nq))
+    kin = points.evaluate(g1, data, q)
+    tol = 0.001 * (1.0 + np.arange(15))  # point i: (i + 1) mm
+    start = kin.positions + np.array([0.0, 0.05, 0.0])
+    block = NoSlipRows(points, np.arange(15), start, tol=tol, per_link=4)
+    np.testing.assert_allclose(block.tol, 0.001 * (1.0 + block.index))
+    rows = block.rows(g1, data, q, kin)
+    half = np.repeat(block.tol, 2)
+    gap = np.tile([0.0, 0.05], len(block.index))
+    np.testing.assert_allclose(rows.lower, gap - half, atol=1e-12)
+    np.testing.assert_allclose(rows.upper, gap + half, atol=1e-12)
+    pin.forwardKinematics(g1, data, q)
+    # every kept point is 5 cm off in y: the worst excess is over the narrowest kept band
+    assert block.violation(data) == pytest.approx(0.05 - block.tol.min(), abs=1e-12)
+    from umr_pin.retarget.retargeter import _first_points
+    head = _first_points(block, 3)
+    np.testing.assert_array_equal(head.tol, block.tol[:3])
+    with pytest.raises(InputError, match="tol must be a scalar or"):
+        NoSlipRows(points, np.arange(15), start, tol=np.ones(3))
+    with pytest.raises(InputError, match="finite and >= 0"):
+        NoSlipRows(points, np.arange(15), start, tol=-tol)
 
 def test_no_slip_spread_memo_gives_the_same_points(rng):
     jid = np.array([5] * 12 + [9] * 7)

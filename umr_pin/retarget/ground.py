@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from umr_pin.errors import InputError
 from umr_pin.retarget.blocks import LinkRows, check_array, check_index, check_weights, point_link_rows, point_rows
 from umr_pin.retarget.constraints import ConstraintRows
 from umr_pin.retarget.points import BoundPoints, PointKinematics
@@ -105,7 +106,9 @@ class NoSlipRows:
         points: the bound-point set the indices refer to.
         index: (K,) anchored points (int into ``points``).
         start: (K, 3) their positions at the frame's warm start, metres (only x, y are read).
-        tol: half-width of the allowed band (m): the speed bound times the frame step.
+        tol: half-width of the allowed band (m): the speed bound times the frame step; a scalar,
+            or one per point of ``index`` (K,) (:meth:`~umr_pin.retarget.retargeter.Retargeter`'s
+            slip bounds: each point's own source speed plus a margin).
         per_link: at most this many held points per parent joint (farthest-point spread in the
             joint frame, starting from the link's first anchored point).
         memo: optional dict that remembers the spread of a link's anchored points, for ONE
@@ -116,7 +119,7 @@ class NoSlipRows:
     points: BoundPoints
     index: np.ndarray
     start: np.ndarray
-    tol: float = 0.0003
+    tol: float | np.ndarray = 0.0003
     per_link: int = 4
     memo: dict | None = field(default=None, repr=False, compare=False)
 
@@ -124,6 +127,11 @@ class NoSlipRows:
         name = type(self).__name__
         idx = check_index(name, self.index, self.points)
         start = check_array(name, "start", self.start, (len(idx), 3))
+        tol = np.asarray(self.tol, dtype=float)
+        if tol.ndim and tol.shape != (len(idx),):
+            raise InputError(f"{name}: tol must be a scalar or ({len(idx)},), got {tol.shape}")
+        if not (np.isfinite(tol).all() and (tol >= 0).all()):
+            raise InputError(f"{name}: tol must be finite and >= 0")
         keep = []
         jid = self.points.joint_ids[idx]
         memo = self.memo
@@ -143,6 +151,7 @@ class NoSlipRows:
         keep = np.sort(np.concatenate(keep)) if keep else np.zeros(0, dtype=np.int64)
         object.__setattr__(self, "index", idx[keep])
         object.__setattr__(self, "start", start[keep])
+        object.__setattr__(self, "tol", tol[keep] if tol.ndim else float(tol))
 
     def rows(self, model: pin.Model, data: pin.Data, q: np.ndarray,
              kin: PointKinematics | None = None) -> ConstraintRows:
@@ -152,15 +161,18 @@ class NoSlipRows:
         k = point_rows(self.points, self.index, model, data, q, kin)
         gap = (self.start[:, :2] - k.positions[:, :2]).reshape(-1)
         A = k.Jp[:, :2, :].reshape(-1, model.nv)
-        return ConstraintRows(A, gap - self.tol, gap + self.tol, "no_slip", ids=np.repeat(self.index, 2),
+        tol = np.repeat(self.tol, 2) if np.ndim(self.tol) else self.tol
+        return ConstraintRows(A, gap - tol, gap + tol, "no_slip", ids=np.repeat(self.index, 2),
                               optional=True)
 
     def violation(self, data: pin.Data) -> float:
         """Largest excess (m) of a held point's x or y offset from ``start`` over ``tol``, from the
         placements in ``data`` (run ``pin.forwardKinematics`` first); <= 0 inside the band."""
         if not len(self.index):
-            return -self.tol
+            return -float(np.min(self.tol, initial=np.inf)) if np.ndim(self.tol) else -self.tol
         d = self.points.positions(data, self.index)[:, :2] - self.start[:, :2]
+        if np.ndim(self.tol):
+            return float((np.abs(d).max(axis=1) - self.tol).max())
         return float(np.abs(d).max()) - self.tol
 
 

@@ -189,7 +189,8 @@ def _first_points(rows: NoSlipRows, n: int) -> NoSlipRows:
     """``rows`` restricted to its first ``n`` held points (their order: by link, spread within)."""
     if len(rows.index) <= n:
         return rows
-    return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], rows.tol, rows.per_link, rows.memo)
+    tol = rows.tol[:n] if np.ndim(rows.tol) else rows.tol
+    return NoSlipRows(rows.points, rows.index[:n], rows.start[:n], tol, rows.per_link, rows.memo)
 
 #: At most this many hull vertices per link join the floor-clearance points.  256: with 128 the
 #: subsample missed the lowest hull vertex by up to 3.1 mm on Romeo (its ankle links' hulls have 204
