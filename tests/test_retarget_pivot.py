@@ -125,3 +125,32 @@ def test_the_retargeter_binds_the_pivot_to_the_turning_link(g1_rt):
     away[low] = _turn(robot_p[low], tip, -0.2)
     assert source_pivot(away[low], robot_p[low]).reach > rt.settings.contacts.pivot_reach
     assert rt._pivots(data, gm, away, robot_p, robot_p, dt) is None
+
+
+def test_slip_bounds_hold_the_low_points_of_unanchored_links_to_their_source_speed(g1_rt):
+    """``_slip_rows``: a few spread points of each link with low but no anchored points, each with
+    the band (source speed + slip_margin) * dt around its warm-start position; none on an anchored
+    link, none without low points."""
+    robot, rt = g1_rt
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, robot.tpose)
+    pts = rt.points
+    robot_p = pts.positions(data)
+    left = int(model.getJointId("left_ankle_roll_joint"))
+    right = int(model.getJointId("right_ankle_roll_joint"))
+    on_l, on_r = np.flatnonzero(pts.joint_ids == left), np.flatnonzero(pts.joint_ids == right)
+    low = np.concatenate([on_l[np.argsort(robot_p[on_l, 2])[:10]], on_r[np.argsort(robot_p[on_r, 2])[:5]]])
+    speed = np.linspace(0.0, 1.0, len(pts))
+    dt, c = 1 / 30, rt.settings.contacts
+    gm = SimpleNamespace(low_index=low, anchor_index=low[-1:])  # the right foot is anchored
+    got = rt._slip_rows(gm, speed, robot_p, dt)
+    assert got is not None and set(got.index.tolist()) <= set(low[:10].tolist())
+    assert len(got.index) == c.no_slip_points  # spread over the left foot's ten
+    assert (pts.joint_ids[got.index] == left).all()
+    np.testing.assert_allclose(got.tol, (speed[got.index] + c.slip_margin) * dt)
+    np.testing.assert_allclose(got.start, robot_p[got.index])
+    rows = got.rows(model, data, robot.tpose)
+    assert rows.optional and rows.violation(np.zeros(model.nv)) == 0.0  # the zero step meets them
+    both = SimpleNamespace(low_index=low, anchor_index=low[[0, -1]])
+    assert rt._slip_rows(both, speed, robot_p, dt) is None
+    assert rt._slip_rows(SimpleNamespace(low_index=low[:0], anchor_index=low[:0]), speed, robot_p, dt) is None

@@ -47,6 +47,7 @@ def test_a_partial_table_keeps_the_other_defaults_of_retarget_settings():
     ("[selection]\nleg_normal_scale = -1.0\n", "selection.leg_normal_scale"),
     ('[solver.qp]\nbackend = "osqp"\n', "[solver.qp] QPSettings.backend must be one of proxsuite, daqp"),
     ("[solver.qp]\ndamping = -1.0\n", "[solver.qp] QPSettings.damping"),
+    ("[contacts]\nslip_margin = -0.1\n", "contacts.slip_margin must be >= 0"),
 ])
 def test_bad_settings_are_config_errors(tmp_path, text, word):
     p = tmp_path / "bad.toml"

@@ -504,8 +504,14 @@ class Retargeter:
                 if pivots is not None:
                     rows.append(NoSlipRows(pivots[0], np.arange(len(pivots[1])), pivots[1], tol, per_link=1))
                 if rows:
-                    no_slip = rows
                     state.held = HeldSet(points, corners, None if pivots is None else pivots[0])
+                # the slip bounds are the pass's own: the filter and the contact lock hold only the
+                # HeldSet (at lock_speed), not points that move with their source
+                slip = self._slip_rows(gm, speed, kin0.positions, dt) if np.isfinite(c.slip_margin) else None
+                if slip is not None:
+                    rows.append(slip)
+                if rows:
+                    no_slip = rows
         if self.mapper.enabled and c.self_cost > 0:
             sc = self.mapper(target_p)
             if len(sc):
@@ -575,6 +581,24 @@ class Retargeter:
             out.append(_first_points(NoSlipRows(fp, near, fp.positions(data, near), tol, k, self._spread_memo[1]),
                                      room))
         return out
+
+    def _slip_rows(self, gm, speed: np.ndarray, robot: np.ndarray, dt: float) -> NoSlipRows | None:
+        """The slip bounds of a frame: on each link with points planted by height (``gm.low_index``)
+        but none anchored, up to ``no_slip_points`` of them (spread in the link frame) move at most
+        their source point's horizontal speed (``speed`` (K,), m/s) plus ``slip_margin`` over the
+        frame step ``dt`` from their warm-start positions ``robot`` (K, 3); ``None``: none."""
+        c = self.settings.contacts
+        low = gm.low_index
+        if not len(low):
+            return None
+        anchored = np.zeros(self.model.njoints, dtype=bool)
+        anchored[self.points.joint_ids[gm.anchor_index]] = True
+        free = low[~anchored[self.points.joint_ids[low]]]
+        if not len(free):
+            return None
+        free = np.sort(free)
+        tol = (speed[free] + c.slip_margin) * dt
+        return NoSlipRows(self.points, free, robot[free], tol, c.no_slip_points, self._spread_memo[0])
 
     def _pivots(self, data: pin.Data, gm, prev: np.ndarray, targets: np.ndarray,
                 robot: np.ndarray, dt: float) -> tuple[BoundPoints, np.ndarray] | None:
