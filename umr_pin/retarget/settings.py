@@ -163,7 +163,8 @@ class ContactSettings:
             (a hop; its swing foot hovers at the evaluator's 5 cm contact height) 93.2 -> 91.6 %,
             floor, self and limits within the same bounds, the same time.  Margin 0.05: 0.88 cm/s,
             fidelity +1.9 %; 0.2: 0.97, Talos CMU 131_01 contacts 97.5 -> 93.2 %; bounding only
-            points within 1-2 cm of the floor on the robot: 1.01-1.14 cm/s, no better contacts.
+            points within 1-2 cm of the floor on the robot: 1.01-1.14 cm/s, no better contacts;
+            one band per link (its fastest low point's speed): 1.02; two points per link: 1.01.
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
