@@ -107,8 +107,9 @@ class NoSlipRows:
         index: (K,) anchored points (int into ``points``).
         start: (K, 3) their positions at the frame's warm start, metres (only x, y are read).
         tol: half-width of the allowed band (m): the speed bound times the frame step; a scalar,
-            or one per point of ``index`` (K,) (:meth:`~umr_pin.retarget.retargeter.Retargeter`'s
-            slip bounds: each point's own source speed plus a margin).
+            or one per point of ``index`` (K,) (the slip bounds of
+            :class:`~umr_pin.retarget.retargeter.Retargeter`: each point's own source speed plus a
+            margin).
         per_link: at most this many held points per parent joint (farthest-point spread in the
             joint frame, starting from the link's first anchored point).
         memo: optional dict that remembers the spread of a link's anchored points, for ONE
@@ -169,7 +170,7 @@ class NoSlipRows:
         """Largest excess (m) of a held point's x or y offset from ``start`` over ``tol``, from the
         placements in ``data`` (run ``pin.forwardKinematics`` first); <= 0 inside the band."""
         if not len(self.index):
-            return -float(np.min(self.tol, initial=np.inf)) if np.ndim(self.tol) else -self.tol
+            return -np.inf if np.ndim(self.tol) else -self.tol
         d = self.points.positions(data, self.index)[:, :2] - self.start[:, :2]
         if np.ndim(self.tol):
             return float((np.abs(d).max(axis=1) - self.tol).max())

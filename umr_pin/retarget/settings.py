@@ -152,8 +152,8 @@ class ContactSettings:
             landing or turning), bound the horizontal step of up to ``no_slip_points`` of those
             points by hard rows (optional, like the no-slip rows): each moves at most its source
             point's speed plus this margin (m/s) from the warm start (needs ``no_slip``); ``inf``:
-            off (not in the reference).  Why: the anchors and pivots hold only slow points, so at a lift-off the
-            robot foot was free to catch up with its targets at any speed: CMU 131_01, Romeo's
+            off (not in the reference).  Why: the anchors and pivots hold only slow points, so at a
+            lift-off the robot foot was free to catch up with its targets at any speed: CMU 131_01, Romeo's
             right foot (hip yaw limited to 15 degrees, it stood 50 degrees off the source's toe-out)
             turned 31 degrees in the frame it lifted, its lowest point moving 1.7 m/s against the
             source's 0.18, and two such frames made 91 % of its planted sliding.  Measured, 6 robots x
