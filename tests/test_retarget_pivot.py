@@ -128,9 +128,9 @@ def test_the_retargeter_binds_the_pivot_to_the_turning_link(g1_rt):
 
 
 def test_slip_bounds_hold_the_low_points_of_unanchored_links_to_their_source_speed(g1_rt):
-    """``_slip_rows``: a few spread points of each link with low but no anchored points, each with
-    the band (source speed + slip_margin) * dt around its warm-start position; none on an anchored
-    link, none without low points."""
+    """``_slip_rows``: a few spread points of each link with low but no anchored points (the lowest
+    such link of a chain), each with the band (source speed + slip_margin) * dt around its
+    warm-start position; none on an anchored link, none without low points."""
     robot, rt = g1_rt
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, robot.tpose)
@@ -153,4 +153,12 @@ def test_slip_bounds_hold_the_low_points_of_unanchored_links_to_their_source_spe
     assert rows.optional and rows.violation(np.zeros(model.nv)) == 0.0  # the zero step meets them
     both = SimpleNamespace(low_index=low, anchor_index=low[[0, -1]])
     assert rt._slip_rows(both, speed, robot_p, dt) is None
+    # a shin planted by height above the foot: only the foot, the lowest link of the chain, is bounded
+    knee = int(model.getJointId("left_knee_joint"))
+    on_k = np.flatnonzero(pts.joint_ids == knee)
+    shin = on_k[np.argsort(robot_p[on_k, 2])[:6]]
+    with_shin = SimpleNamespace(low_index=np.concatenate([low, shin]), anchor_index=low[-1:])
+    np.testing.assert_array_equal(rt._slip_rows(with_shin, speed, robot_p, dt).index, got.index)
+    alone = rt._slip_rows(SimpleNamespace(low_index=shin, anchor_index=low[:0]), speed, robot_p, dt)
+    assert (pts.joint_ids[alone.index] == knee).all() and len(alone.index) == c.no_slip_points
     assert rt._slip_rows(SimpleNamespace(low_index=low[:0], anchor_index=low[:0]), speed, robot_p, dt) is None

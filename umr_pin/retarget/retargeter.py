@@ -584,9 +584,14 @@ class Retargeter:
 
     def _slip_rows(self, gm, speed: np.ndarray, robot: np.ndarray, dt: float) -> NoSlipRows | None:
         """The slip bounds of a frame: on each link with points planted by height (``gm.low_index``)
-        but none anchored, up to ``no_slip_points`` of them (spread in the link frame) move at most
-        their source point's horizontal speed (``speed`` (K,), m/s) plus ``slip_margin`` over the
-        frame step ``dt`` from their warm-start positions ``robot`` (K, 3); ``None``: none."""
+        but none anchored, and no such link below it in the tree, up to ``no_slip_points`` of them
+        (spread in the link frame) move at most their source point's horizontal speed (``speed``
+        (K,), m/s) plus ``slip_margin`` over the frame step ``dt`` from their warm-start positions
+        ``robot`` (K, 3); ``None``: none.
+
+        Only the lowest link of a chain: a shin whose lower points are planted by height above a
+        foot that is too was held against the foot's own motion (over 6 robots x 2 CMU clips,
+        planted sliding 0.91 -> 0.89 cm/s, <= 1 cm/s on 7 -> 9 of 12)."""
         c = self.settings.contacts
         low = gm.low_index
         if not len(low):
@@ -596,6 +601,11 @@ class Retargeter:
         free = low[~anchored[self.points.joint_ids[low]]]
         if not len(free):
             return None
+        jf = self.points.joint_ids[free]
+        links = np.unique(jf).tolist()
+        above = {int(a) for j in links for a in list(self.model.supports[j])[:-1]}  # proper ancestors
+        if above.intersection(links):
+            free = free[~np.isin(jf, list(above))]
         free = np.sort(free)
         tol = (speed[free] + c.slip_margin) * dt
         return NoSlipRows(self.points, free, robot[free], tol, c.no_slip_points, self._spread_memo[0])

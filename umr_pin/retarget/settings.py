@@ -149,22 +149,24 @@ class ContactSettings:
         pivot_speed: that point is held when it moves slower than this (m/s, scaled source).
         pivot_reach: ... and lies within this distance (m, horizontal) of a planted point.
         slip_margin: on a link with points planted by height but none anchored (a foot lifting,
-            landing or turning), bound the horizontal step of up to ``no_slip_points`` of those
-            points by hard rows (optional, like the no-slip rows): each moves at most its source
-            point's speed plus this margin (m/s) from the warm start (needs ``no_slip``); ``inf``:
-            off (not in the reference).  Why: the anchors and pivots hold only slow points, so at a
-            lift-off the robot foot was free to catch up with its targets at any speed: CMU 131_01, Romeo's
-            right foot (hip yaw limited to 15 degrees, it stood 50 degrees off the source's toe-out)
-            turned 31 degrees in the frame it lifted, its lowest point moving 1.7 m/s against the
-            source's 0.18, and two such frames made 91 % of its planted sliding.  Measured, 6 robots x
-            3 clips (demo, CMU 131_01, 131_03) against off: planted sliding CMU 1.36 -> 0.91 cm/s mean
-            (<= 1 cm/s on 5 -> 7 of 12; Romeo 131_01 3.69 -> 1.07), demo 0.30 -> 0.31, jerk p95
-            -2.4 %, surface fidelity +1.3 %, contacts kept the same but simple_humanoid CMU 131_03
-            (a hop; its swing foot hovers at the evaluator's 5 cm contact height) 93.2 -> 91.6 %,
-            floor, self and limits within the same bounds, the same time.  Margin 0.05: 0.88 cm/s,
-            fidelity +1.9 %; 0.2: 0.97, Talos CMU 131_01 contacts 97.5 -> 93.2 %; bounding only
-            points within 1-2 cm of the floor on the robot: 1.01-1.14 cm/s, no better contacts;
-            one band per link (its fastest low point's speed): 1.02; two points per link: 1.01.
+            landing or turning) and no such link below it, bound the horizontal step of up to
+            ``no_slip_points`` of those points by hard rows (optional, like the no-slip rows): each
+            moves at most its source point's speed plus this margin (m/s) from the warm start
+            (needs ``no_slip``); ``inf``: off (not in the reference).  Why: the anchors and pivots
+            hold only slow points, so at a lift-off the robot foot was free to catch up with its
+            targets at any speed: CMU 131_01, Romeo's right foot (hip yaw limited to 15 degrees, it
+            stood 50 degrees off the source's toe-out) turned 31 degrees in the frame it lifted,
+            its lowest point moving 1.7 m/s against the source's 0.18, and two such frames made
+            91 % of its planted sliding.  Measured, 6 robots x 3 clips (demo, CMU 131_01, 131_03)
+            against off: planted sliding CMU 1.36 -> 0.89 cm/s mean (<= 1 cm/s on 5 -> 9 of 12;
+            Romeo 131_01 3.69 -> 0.94), demo 0.30 -> 0.32, jerk p95 -2.2 %, surface fidelity +1.2 %,
+            contacts kept the same but simple_humanoid CMU 131_03 (a hop; its swing foot hovers at
+            the evaluator's 5 cm contact height) 93.2 -> 91.1 %, floor, self and limits within the
+            same bounds, the same time.  Bounding every such link, the shin above a foot too: 0.91
+            cm/s (7 of 12); and with every link bounded, margin 0.05: 0.88 cm/s, fidelity +1.9 %; 0.2: 0.97,
+            Talos CMU 131_01 contacts 97.5 -> 93.2 %; bounding only points within 1-2 cm of the
+            floor on the robot: 1.01-1.14 cm/s, no better contacts; one band per link (its fastest
+            low point's speed): 1.02; two points per link: 1.01.
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
