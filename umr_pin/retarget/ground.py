@@ -172,9 +172,7 @@ class NoSlipRows:
         if not len(self.index):
             return -np.inf if np.ndim(self.tol) else -self.tol
         d = self.points.positions(data, self.index)[:, :2] - self.start[:, :2]
-        if np.ndim(self.tol):
-            return float((np.abs(d).max(axis=1) - self.tol).max())
-        return float(np.abs(d).max()) - self.tol
+        return float((np.abs(d).max(axis=1) - self.tol).max())  # a scalar tol broadcasts
 
 
 @dataclass
