@@ -28,6 +28,7 @@ anchors cost 25 with w_i = s_i^2 (row scale 5 s_i), s_i the contact strength in 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,25 +132,30 @@ class NoSlipRows:
         tol = np.asarray(self.tol, dtype=float)
         if tol.ndim and tol.shape != (len(idx),):
             raise InputError(f"{name}: tol must be a scalar or ({len(idx)},), got {tol.shape}")
-        if not (np.isfinite(tol).all() and (tol >= 0).all()):
+        lo, hi = (tol.min(), tol.max()) if tol.size else (0.0, 0.0)  # NaN fails both tests
+        if not (lo >= 0.0 and math.isfinite(hi)):
             raise InputError(f"{name}: tol must be finite and >= 0")
-        keep = []
+        if len(idx) <= self.per_link:  # no link holds more than per_link: every point kept, in order
+            object.__setattr__(self, "index", idx.copy())
+            object.__setattr__(self, "start", start.copy())
+            object.__setattr__(self, "tol", tol.copy() if tol.ndim else float(tol))
+            return
         jid = self.points.joint_ids[idx]
+        counts = np.bincount(jid)  # points per joint id (np.unique and np.isin: 0.1 ms a block)
+        keep = [np.flatnonzero(counts[jid] <= self.per_link)]  # links with at most per_link: all
         memo = self.memo
-        for j in np.unique(jid):
+        for j in np.flatnonzero(counts > self.per_link).tolist():  # the others: a spread of per_link
             k = np.flatnonzero(jid == j)
-            if len(k) > self.per_link:
-                key = (self.per_link, idx[k].tobytes())
-                pick = memo.get(key) if memo is not None else None
-                if pick is None:
-                    pick = farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)
-                    if memo is not None:
-                        if len(memo) >= NO_SLIP_MEMO_SIZE:
-                            memo.clear()
-                        memo[key] = pick
-                k = k[pick]
-            keep.append(k)
-        keep = np.sort(np.concatenate(keep)) if keep else np.zeros(0, dtype=np.int64)
+            key = (self.per_link, idx[k].tobytes())
+            pick = memo.get(key) if memo is not None else None
+            if pick is None:
+                pick = farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)
+                if memo is not None:
+                    if len(memo) >= NO_SLIP_MEMO_SIZE:
+                        memo.clear()
+                    memo[key] = pick
+            keep.append(k[pick])
+        keep = np.sort(np.concatenate(keep))
         object.__setattr__(self, "index", idx[keep])
         object.__setattr__(self, "start", start[keep])
         object.__setattr__(self, "tol", tol[keep] if tol.ndim else float(tol))
