@@ -309,6 +309,18 @@ def test_a_recorded_held_set_gives_the_rows_the_pass_chose(sequential):
         np.testing.assert_array_equal(a.start, b.start)
     # anchored points given as an index array are chosen as the pass does
     assert all(np.array_equal(a.index, b.index) for a, b in zip(chosen, rt._held_rows(data, idx, 3e-4), strict=True))
+    # and the filter rows of the recorded set are those of the points chosen again (a still pose)
+    # (coal's per-pair state forgotten before each: its witness points depend on the queries before)
+    Q, none = np.tile(q, (3, 1)), np.zeros(0, np.int64)
+    rt.collision_set.reset()
+    recorded = rt.filter_rows(Q, [none, held, held])
+    rt.collision_set.reset()
+    chosen_again = rt.filter_rows(Q, [none, idx, idx])
+    assert len(recorded) == len(chosen_again) and sum(r.B is not None for r in recorded) == 4  # 2 frames x 2 sets
+    for a, b in zip(recorded, chosen_again, strict=True):
+        assert a.t == b.t
+        for x, y in ((a.r, b.r), (a.A, b.A), (a.B, b.B)):
+            assert (x is None) == (y is None) and (x is None or np.array_equal(x, y))
 
 
 def test_filter_rows_keep_a_held_foot_still_and_the_floor_points_at_their_height(sequential):

@@ -651,10 +651,16 @@ class Retargeter:
         :meth:`_no_slip` (0.24 ms a frame on G1, once per held frame in the pass)."""
         if not isinstance(held, HeldSet):
             return self._no_slip(data, held, self.points.positions(data, held), tol)
+        return [NoSlipRows(pts, idx, pts.positions(data, idx), tol, per_link=len(idx))
+                for pts, idx in self._held_sets(held)]
+
+    def _held_sets(self, held: HeldSet) -> list[tuple[BoundPoints, np.ndarray]]:
+        """(point set, indices) of each non-empty part of ``held``: correspondence points, hull
+        corners, pivots."""
         sets = [(self.points, held.points), (self.floor_points, held.corners)]
         if held.pivots is not None:
             sets.append((held.pivots, np.arange(len(held.pivots.joint_ids))))
-        return [NoSlipRows(pts, idx, pts.positions(data, idx), tol, per_link=len(idx)) for pts, idx in sets if len(idx)]
+        return [(pts, idx) for pts, idx in sets if len(idx)]
 
     def _hold(self, state: _PassState) -> FrameResult:
         """A frame whose source is not finite (NaN / inf vertices) or that the source marks invalid
@@ -828,11 +834,12 @@ class Retargeter:
                     out.append(FrameRows(t, sk * np.minimum(np.concatenate(gaps), 0.0), sk * np.vstack(rows)))
             if t == 0 or sh == 0.0 or not len(held[t]):
                 continue
-            for ns in self._held_rows(dp, held[t], 0.0):
-                if not len(ns.index):
-                    continue
-                k0 = ns.points.evaluate(model, dp, idx=ns.index, update=False)
-                k1 = ns.points.evaluate(model, d, idx=ns.index, update=False)
+            # the held points (a HeldSet's as they are: its rows' positions are not needed here)
+            parts = self._held_sets(held[t]) if isinstance(held[t], HeldSet) else \
+                [(r.points, r.index) for r in self._held_rows(dp, held[t], 0.0) if len(r.index)]
+            for pts, idx in parts:
+                k0 = pts.evaluate(model, dp, idx=idx, update=False)
+                k1 = pts.evaluate(model, d, idx=idx, update=False)
                 out.append(FrameRows(t, sh * (k1.positions - k0.positions)[:, :2].reshape(-1),
                                      sh * k1.Jp[:, :2, :].reshape(-1, nv), sh * k0.Jp[:, :2, :].reshape(-1, nv)))
         return out
