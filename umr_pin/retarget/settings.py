@@ -166,7 +166,10 @@ class ContactSettings:
             cm/s (7 of 12); and with every link bounded, margin 0.05: 0.88 cm/s, fidelity +1.9 %; 0.2: 0.97,
             Talos CMU 131_01 contacts 97.5 -> 93.2 %; bounding only points within 1-2 cm of the
             floor on the robot: 1.01-1.14 cm/s, no better contacts; one band per link (its fastest
-            low point's speed): 1.02; two points per link: 1.01.
+            low point's speed): 1.02; two points per link: 1.01; bounds only where the source point
+            moves slower than 0.3 m/s: 0.96 (6 of 12; simple_humanoid 131_03 contacts 91.4 %); the
+            bounded links' floor-touching hull corners bounded too (2 or 4 a link): 0.88-0.89
+            (8 of 12; Talos 131_01 1.28-1.31).
         self_contact: enable self-contact pairs (forced off for unsegmented sources).
         self_topk: at most this many pairs under ``tau`` (threshold_global_topk).
         self_rank_min: weight of the farthest per-segment-pair closest pair (ranks fall 1 -> it).
