@@ -37,6 +37,17 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(0)
 
 
+@pytest.fixture(autouse=True)
+def _pinocchio_seed() -> None:
+    """Pinocchio's own generator (``pin.randomConfiguration``) seeded before every test: a test's
+    configurations then do not depend on the tests that ran before it in the process (one drew a
+    pose whose pair distance broke the premise of tests/test_retarget_self_contact.py's
+    test_activation in one CI run of 634)."""
+    import pinocchio as pin
+
+    pin.seed(0)
+
+
 def finite_difference_jacobian(f, x: np.ndarray, eps: float = 1e-6, plus=None, ndx: int | None = None) -> np.ndarray:
     """Central finite-difference Jacobian of ``f`` at ``x``: (len(f(x)), ndx).
 

@@ -8,7 +8,7 @@ import pytest
 
 from umr_pin.errors import InputError
 from umr_pin.retarget.points import BoundPoints
-from umr_pin.retarget.self_contact import SelfContactPairs
+from umr_pin.retarget.self_contact import TOUCH_EPS, SelfContactPairs
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,9 @@ def test_activation(setup):
     # pair 1: source nearer than robot and apart -> inactive (one-sided)
     # pair 2: source touching -> active, two-sided, pulls together
     # pair 3: source farther by 0 -> inactive boundary: d == d_src is not < d_src
-    d_src = np.array([d[0] + 0.05, max(d[1] - 0.05, 0.02), 0.0, d[3]])
+    near = max(d[1] - 0.05, 0.5 * d[1])  # nearer than the robot's pair, still apart in the source
+    assert near >= TOUCH_EPS, d[1]  # the premise of pair 1 (the seeded pose has it)
+    d_src = np.array([d[0] + 0.05, near, 0.0, d[3]])
     block = SelfContactPairs(points, pairs, d_src, weights=[1.0, 1.0, 0.5, 1.0])
     r, J = block.residual(model, data, q)
     np.testing.assert_allclose(r[0], np.sqrt(500.0) * -0.05, atol=1e-12)
