@@ -136,26 +136,24 @@ class NoSlipRows:
         if not (lo >= 0.0 and math.isfinite(hi)):
             raise InputError(f"{name}: tol must be finite and >= 0")
         if len(idx) <= self.per_link:  # no link holds more than per_link: every point kept, in order
-            object.__setattr__(self, "index", idx.copy())
-            object.__setattr__(self, "start", start.copy())
-            object.__setattr__(self, "tol", tol.copy() if tol.ndim else float(tol))
-            return
-        jid = self.points.joint_ids[idx]
-        counts = np.bincount(jid)  # points per joint id (np.unique and np.isin: 0.1 ms a block)
-        keep = [np.flatnonzero(counts[jid] <= self.per_link)]  # links with at most per_link: all
-        memo = self.memo
-        for j in np.flatnonzero(counts > self.per_link).tolist():  # the others: a spread of per_link
-            k = np.flatnonzero(jid == j)
-            key = (self.per_link, idx[k].tobytes())
-            pick = memo.get(key) if memo is not None else None
-            if pick is None:
-                pick = farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)
-                if memo is not None:
-                    if len(memo) >= NO_SLIP_MEMO_SIZE:
-                        memo.clear()
-                    memo[key] = pick
-            keep.append(k[pick])
-        keep = np.sort(np.concatenate(keep))
+            keep = np.arange(len(idx))
+        else:
+            jid = self.points.joint_ids[idx]
+            counts = np.bincount(jid)  # points per joint id (np.unique and np.isin: 0.1 ms a block)
+            keep = [np.flatnonzero(counts[jid] <= self.per_link)]  # links with at most per_link: all
+            memo = self.memo
+            for j in np.flatnonzero(counts > self.per_link).tolist():  # the others: a spread of per_link
+                k = np.flatnonzero(jid == j)
+                key = (self.per_link, idx[k].tobytes())
+                pick = memo.get(key) if memo is not None else None
+                if pick is None:
+                    pick = farthest_point_sampling_nd(self.points.local_positions[idx[k]], self.per_link, start=0)
+                    if memo is not None:
+                        if len(memo) >= NO_SLIP_MEMO_SIZE:
+                            memo.clear()
+                        memo[key] = pick
+                keep.append(k[pick])
+            keep = np.sort(np.concatenate(keep))
         object.__setattr__(self, "index", idx[keep])
         object.__setattr__(self, "start", start[keep])
         object.__setattr__(self, "tol", tol[keep] if tol.ndim else float(tol))
