@@ -122,7 +122,7 @@ def real_g1_correspondence():
 
 def section_stage2(quick: bool, corr) -> dict:
     """Stage II FPS on G1 (sequential and bidirectional, split) and the target computation alone."""
-    from bench_retarget import bench_backends, bench_stage2, bench_targets
+    from bench_retarget import bench_backends, bench_library_time, bench_stage2, bench_targets
 
     n = 40 if quick else None
     out = {"correspondence": getattr(corr, "key", "?"), "n_frames_limit": n}
@@ -131,6 +131,8 @@ def section_stage2(quick: bool, corr) -> dict:
     out.update(bench_stage2(n, "bidirectional", corr=corr))
     # the QP backends (QPSettings.backend) against each other, in interleaved runs
     out.update(bench_backends(n, corr=corr))
+    # the part of a frame spent inside Pinocchio, coal and the QP solver: what a compiled loop keeps
+    out.update(bench_library_time(n, corr=corr))
     return out
 
 
@@ -319,6 +321,13 @@ def headline(res: dict) -> list[tuple[str, float | None, str, str, float, float 
                     rows.append((f"Stage II {mode} (with source), QP backend {name}, interleaved runs",
                                  s2[f"{mode}_{backend}_interleaved_fps"], "FPS", ">=",
                                  600.0 if mode == "sequential" else 300.0, None))
+        for backend, name in (("proxsuite", "ProxSuite"), ("daqp", "DAQP")):
+            lib = s2.get(f"sequential_{backend}_library_total_ms_per_frame")
+            if lib:
+                rows.append((f"Stage II sequential, QP backend {name}: time inside Pinocchio, coal and the QP solver",
+                             lib, "ms/frame", "", None, None))
+                rows.append((f"Stage II sequential, QP backend {name}: the most frames/s of a loop with no Python "
+                             "(1000 / that time)", 1e3 / lib, "FPS", "", None, None))
         pose_ms = s2.get("sequential_source_vertices_ms_per_frame")
         tgt_fps = s2.get("targets_fps")
         if pose_ms and tgt_fps:
@@ -363,6 +372,14 @@ def markdown(res: dict) -> str:
         lines.append(f"\n{s2.get('sequential_frames', 0):.0f} frames, {s2.get('sequential_selected_points', 0):.0f} "
                      f"selected points, {s2.get('sequential_iterations_per_frame', 0):.2f} iterations per frame, "
                      f"correspondence `{s2.get('correspondence')}`.")
+    if any(f"sequential_{b}_library_total_ms_per_frame" in s2 for b in ("proxsuite", "daqp")):
+        lines += ["", "Time inside the compiled libraries (sequential, ms per frame; the rest of a frame is Python and numpy):",
+                  "", "| library | QP backend ProxSuite | QP backend DAQP |", "|---|---|---|"]
+        for part in ("pinocchio", "coal", "proxsuite", "daqp", "total", "run"):
+            label = {"coal": "coal (Pinocchio's distance functions)", "total": "**total**",
+                     "run": "the whole timed run"}.get(part, part)
+            lines.append(f"| {label} | {_fmt(s2.get(f'sequential_proxsuite_library_{part}_ms_per_frame'))} | "
+                         f"{_fmt(s2.get(f'sequential_daqp_library_{part}_ms_per_frame'))} |")
     q = dict(res.get("quality", {}))
     if q.get("rows"):
         q["rows"] = q["rows"] + res.get("reference", {}).get("rows", [])
