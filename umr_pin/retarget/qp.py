@@ -17,7 +17,11 @@ stops at a cap (:data:`LAMBDA_CAP`) and the step there, the shortest the rows al
 One ``proxqp.dense.QP`` object is created per problem shape and REUSED across iterations and frames
 (``update`` + ``InitialGuess.WARM_START_WITH_PREVIOUS_RESULT``; an explicit start point with box
 constraints ran to the iteration limit on this machine, and so did one without a box from the
-previous working-set round's x and multipliers: 12-19 ms per run on average), with the
+previous working-set round's x and multipliers: 12-19 ms per run on average; with ProxSuite's
+inequality penalty mu_in given too, 1e-4 to 1e-8, and the last solve's multipliers matched to
+the rows by key, a G1 demo run took 10-12 instead of 13.6 iterations a solve at best (1e-6),
+ProxSuite 12-21 % less time, 1-3 % more frames/s end to end, steps 9.8e-5 instead of 4.1e-5
+from the exact minimiser: not kept), with the
 PrimalDualLDLT backend (ProxSuite's automatic choice picks PrimalLDLT for 35 variables and 256
 rows; on recorded G1 steps PrimalDualLDLT took 0.89 vs 1.17 ms per solve inside a run, 81 -> 104
 frames/s end to end).  The rows go to the
@@ -132,7 +136,9 @@ class QPSettings:
             cannot all hold with the hard rows (far above the tracking costs: they give way only
             as far as the hard rows need).
         fallback_trust_scale: trust radius factor of the last fallback.
-        eps_abs: ProxSuite absolute tolerance.
+        eps_abs: ProxSuite absolute tolerance.  1e-6 instead: 3-5 % more frames/s on the G1 demo (2
+            alternated pairs) and the same quality over 6 robots x 3 clips, but its steps end up to
+            4.4e-4 rad from the exact minimiser (DAQP at 1e-9) instead of 4.1e-5: not taken.
         eps_gap: ProxSuite absolute tolerance on the duality gap (``check_duality_gap``; ``inf``:
             off, ProxSuite's default).  ProxSuite stops on primal and dual residuals alone, and a
             cold solve can meet both with multipliers on rows that are not active: every one of
