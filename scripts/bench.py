@@ -27,7 +27,6 @@ import argparse
 import json
 import logging
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -137,27 +136,28 @@ def section_stage2(quick: bool, corr) -> dict:
 
 
 def memory_child(n_frames: int) -> None:
-    """(In a subprocess) a sequential run over the demo looped to ``n_frames``; prints JSON with ru_maxrss."""
-    from bench_retarget import bench_memory
+    """(In a subprocess) a sequential run over the demo looped to ``n_frames``; prints JSON with its peak RSS."""
+    from bench_retarget import bench_memory, peak_rss_mb
 
     _, _, corr = real_g1_correspondence()
     t0 = time.perf_counter()
     r = bench_memory(n_frames, corr=corr)
     r["seconds"] = time.perf_counter() - t0
-    r["ru_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    r["peak_rss_mb"] = peak_rss_mb()  # not ru_maxrss: Linux carries the bench's own over exec
     sys.stdout.write(json.dumps(r) + "\n")
 
 
 def start_memory(quick: bool) -> tuple[subprocess.Popen, int]:
-    """Start the memory subprocess: a 10-minute 30 fps clip (quick: 400 frames, extrapolated to 18,000)."""
-    n = 400 if quick else TEN_MINUTES_30FPS
+    """Start the memory subprocess: a 10-minute 30 fps clip (quick: 1500 frames, one filter window
+    and a bit more, extrapolated to 18,000)."""
+    n = 1500 if quick else TEN_MINUTES_30FPS
     proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--memory-child", str(n)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     return proc, n
 
 
 def section_memory(started: tuple[subprocess.Popen, int]) -> dict:
-    """Wait for :func:`start_memory`'s subprocess; its peak RSS (ru_maxrss) and the 10-minute figure."""
+    """Wait for :func:`start_memory`'s subprocess; its peak RSS and the 10-minute figure."""
     proc, n = started
     out, err = proc.communicate()
     if proc.returncode != 0:
@@ -166,10 +166,10 @@ def section_memory(started: tuple[subprocess.Popen, int]) -> dict:
     r["frames"] = n
     if n < TEN_MINUTES_30FPS:
         growth = max(r["memory_growth_mb_per_1000_frames"], 0.0)
-        r["peak_mb_10min"] = r["ru_maxrss_mb"] + growth * (TEN_MINUTES_30FPS - n) / 1000.0
+        r["peak_mb_10min"] = r["peak_rss_mb"] + growth * (TEN_MINUTES_30FPS - n) / 1000.0
         r["extrapolated"] = True
     else:
-        r["peak_mb_10min"] = r["ru_maxrss_mb"]
+        r["peak_mb_10min"] = r["peak_rss_mb"]
         r["extrapolated"] = False
     return r
 

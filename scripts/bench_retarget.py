@@ -610,12 +610,34 @@ def bench_targets(chunk: int = 128, corr=None) -> dict[str, float]:
     return {"targets_fps": len(V) / best, "targets_points": float(len(sel))}
 
 
-def bench_memory(n_frames: int = 3000, corr=None) -> dict[str, float]:
-    """Peak resident memory of a long sequential run: the demo's 241 frames cycled to ``n_frames``
-    (posed vertices are produced per chunk, so the peak must not grow with the clip).  Returns the
-    peak RSS (MB) after loading and after the run, and the growth per 1000 frames."""
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MB: ``VmHWM`` of ``/proc/self/status``, the
+    high-water mark of the process's own address space (``ru_maxrss`` where /proc is absent).
+
+    Not ``getrusage(RUSAGE_SELF).ru_maxrss`` on Linux: the kernel carries it over ``exec``, so a
+    child started from a large process reports the parent's size (a 14 MB child of a 1.2 GB
+    Python process: ru_maxrss 1172 MB, VmHWM 13.7 MB); the bench's memory child, started from
+    the bench after Stage I and the quality runs, reported 1.27-1.38 GB that way, its own peak
+    being 0.91 GB.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     import resource
 
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench_memory(n_frames: int = 3000, corr=None) -> dict[str, float]:
+    """Peak resident memory of a long sequential run: the demo's 241 frames cycled to ``n_frames``
+    (posed vertices are produced per chunk and the filter solves windows of at most
+    ``COUPLED_WINDOW`` frames, so the peak must not grow with the clip).  Returns the peak RSS
+    (MB, :func:`peak_rss_mb`) after a warm-up run over one filter window (or the whole clip, if
+    shorter) and after the run, and the growth per 1000 frames between the two."""
+    from umr_pin.retarget.filter import COUPLED_OVERLAP, COUPLED_WINDOW
     from umr_pin.retarget.retargeter import Retargeter
     from umr_pin.robot.model import RobotModel
     from umr_pin.sources.demo import demo_motion
@@ -625,12 +647,16 @@ def bench_memory(n_frames: int = 3000, corr=None) -> dict[str, float]:
     motion = base.with_frames(np.arange(n_frames) % base.n_frames)
     corr = nearest_correspondence(robot, base) if corr is None else corr
     rt = Retargeter(robot, corr)
-    rt.run(motion, frames=np.arange(200), progress=False)  # warm: every workspace allocated once
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    warm = min(n_frames, COUPLED_WINDOW + 2 * COUPLED_OVERLAP)
+    # warm: every workspace allocated once, the filter's largest window included (a 200-frame
+    # warm-up left the window's ~0.2 GB to the run, read as growth per frame)
+    rt.run(motion, frames=np.arange(warm), progress=False)
+    before = peak_rss_mb()
     rt.run(motion, progress=False)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return {"memory_frames": float(n_frames), "memory_peak_before_mb": before, "memory_peak_after_mb": after,
-            "memory_growth_mb_per_1000_frames": (after - before) / n_frames * 1000.0}
+    after = peak_rss_mb()
+    return {"memory_frames": float(n_frames), "memory_warm_frames": float(warm), "memory_peak_before_mb": before,
+            "memory_peak_after_mb": after,
+            "memory_growth_mb_per_1000_frames": (after - before) / max(n_frames - warm, 1) * 1000.0}
 
 
 if __name__ == "__main__":

@@ -54,8 +54,8 @@ def bench_sources(bvh_path: str | Path | None = None) -> dict[str, float]:
 
 def bench_long_bvh(bvh_path: str | Path, repeat: int = 12) -> dict[str, float]:
     """Seconds to drive the body from a clip made of ``repeat`` copies of ``bvh_path``'s motion (the
-    floor search poses it at 30 fps) and to pose one 256-frame chunk; peak memory in MB (ru_maxrss)."""
-    import resource
+    floor search poses it at 30 fps) and to pose one 256-frame chunk; peak memory in MB
+    (:func:`bench_retarget.peak_rss_mb`)."""
     import tempfile
     from dataclasses import replace
 
@@ -76,7 +76,9 @@ def bench_long_bvh(bvh_path: str | Path, repeat: int = 12) -> dict[str, float]:
         t = time.perf_counter()
         motion.vertices(np.arange(256))
         out["pose_256_s"] = time.perf_counter() - t
-    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    from bench_retarget import peak_rss_mb
+
+    out["peak_rss_mb"] = peak_rss_mb()
     return out
 
 
