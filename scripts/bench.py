@@ -44,6 +44,8 @@ log = logging.getLogger("bench")
 
 ROBOTS_FULL = ("g1", "talos", "icub", "gr1t2", "romeo", "simple_humanoid")
 TEN_MINUTES_30FPS = 18_000
+#: The report's own files, left out of its "dirty tree" test (a run after a run rewrites them).
+REPORT_FILES = (":!bench/results.json", ":!bench/results.md")
 
 #: (key, label, unit, comparison, target) of the quality targets; values are per clip and robot.
 QUALITY_TARGETS = (
@@ -94,7 +96,7 @@ def machine() -> dict:
             "proxsuite": getattr(proxsuite, "__version__", "unknown"),
             "proxsuite_build": proxsuite_build.loaded_build(), "coal": getattr(coal, "__version__", "unknown"),
             "env": {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")},
-            "git_commit": git("rev-parse", "HEAD"), "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+            "git_commit": git("rev-parse", "HEAD"), "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no", "--", ".", *REPORT_FILES)),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
 
 
