@@ -407,6 +407,14 @@ def markdown(res: dict) -> str:
         for key, lab, unit, op, t in QUALITY_TARGETS:
             n_met = sum(1 for r in ok if r["met"][key])
             lines.append(f"- {lab} {op} {t:g} {unit}: met on {n_met} / {len(ok)} clip-robot pairs")
+            src = [r.get("source_sliding_cm_s") for r in ok if r["met"][key] is False]
+            src = [v for v in src if v is not None and np.isfinite(v)]
+            if key == "sliding_cm_s" and src:
+                # the reason, from the data: the source itself, by the same definition
+                lines.append(f"  (the sources' own feet, by the same definition and at the robot's scale, measure "
+                             f"{min(src):.1f}-{max(src):.1f} cm/s on those pairs: a foot below the contact height "
+                             "counts as in contact, swing included: a retarget that follows its source inherits "
+                             "that; the planted-foot row below is the sliding the retarget adds)")
         if res.get("reference", {}).get("rows"):
             lines.append("\nThe GMR row is the shared GMR retarget (MuJoCo IK, not umr-pin) scored by the same evaluator,"
                          " for comparison; it is not counted above.")
