@@ -65,8 +65,13 @@ def test_demo_command_writes_result_picture_and_metrics(small_g1_correspondence,
     # the summary says the planted-foot sliding the report holds, and the source's own
     ps = metrics["planted_sliding"]
     assert ps["frames"] > 0
-    assert (f"where the source foot is planted {100 * ps['mean']:.2f} cm/s (source {100 * ps['source_mean']:.2f})"
-            in capsys.readouterr().err)
+    err = capsys.readouterr().err
+    assert (f"foot sliding where the source foot is planted {100 * ps['mean']:.2f} cm/s (source "
+            f"{100 * ps['source_mean']:.2f})") in err
+    # and the near-floor foot speed in the same unit, named for what it counts
+    fs, ss = metrics["foot_sliding"], metrics["source_foot_sliding"]
+    assert (f"feet below 5 cm, swing included: {100 * fs['mean']:.1f} cm/s (source, at the robot's scale: "
+            f"{100 * ss['mean']:.1f})") in err
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -82,14 +82,18 @@ def run(args: argparse.Namespace) -> int:
     m = report.metrics
     print(f"{name} on {robot.id}: {len(qs)} frames; Stage I {t1 - t0:.1f} s, Stage II {t2 - t1:.1f} s "
           f"({len(qs) / max(t2 - t1, 1e-9):.0f} frames/s)", file=sys.stderr)
+    # foot sliding: first where the source foot is planted (what the retarget adds), then the speed
+    # of any foot below the contact height, swing included (the source's own is as high), both cm/s
+    height = 100 * m["settings"]["contact_height"]
     print(f"  floor penetration max {100 * m['floor']['max_depth']:.2f} cm; self-penetration max "
           f"{100 * m['self_penetration']['max_depth']:.2f} cm; joint-limit violations "
-          f"{m['joint_limits']['count']}; foot sliding mean {m['foot_sliding']['mean']:.3f} m/s"
-          + (f" (source, scaled to the robot: {m['source_foot_sliding']['mean']:.3f})"
-             if m.get("source_foot_sliding") else "")
-          + (f"; where the source foot is planted {100 * m['planted_sliding']['mean']:.2f} cm/s (source "
-             f"{100 * m['planted_sliding']['source_mean']:.2f})"
-             if m.get("planted_sliding") and m["planted_sliding"]["frames"] else ""), file=sys.stderr)
+          f"{m['joint_limits']['count']}"
+          + (f"; foot sliding where the source foot is planted {100 * m['planted_sliding']['mean']:.2f} cm/s "
+             f"(source {100 * m['planted_sliding']['source_mean']:.2f})"
+             if m.get("planted_sliding") and m["planted_sliding"]["frames"] else "")
+          + f"; feet below {height:g} cm, swing included: {100 * m['foot_sliding']['mean']:.1f} cm/s"
+          + (f" (source, at the robot's scale: {100 * m['source_foot_sliding']['mean']:.1f})"
+             if m.get("source_foot_sliding") else ""), file=sys.stderr)
     if "scene" in m:
         print("  scene penetration max " + ", ".join(f"{k} {100 * v['max_depth']:.2f} cm"
                                                       for k, v in m["scene"]["objects"].items())
