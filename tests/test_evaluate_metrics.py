@@ -12,7 +12,7 @@ from umr_pin.evaluate.feet import track_foot, track_rigid_foot
 from umr_pin.evaluate.fidelity import PointCorrespondence
 from umr_pin.evaluate.geometry import joint_placements, unique_rows
 from umr_pin.evaluate.limits import limit_violations
-from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, summarize
+from umr_pin.evaluate.report import EvalSettings, RobotEvaluator, format_table, summarize
 from umr_pin.evaluate.self_collision import self_penetration
 from umr_pin.evaluate.smoothness import joint_smoothness
 from umr_pin.io.readers import Trajectory, read_trajectory
@@ -377,6 +377,30 @@ def test_report_json_and_summary(g1, evaluator, tmp_path):
     assert s["mean"]["floor_max_cm"] == pytest.approx(1.5, abs=1e-6)
     assert s["max"]["floor_max_cm"] == pytest.approx(3.0, abs=1e-6)
     assert "contact_recall" not in s["columns"]
+    # every printed column says its unit under its name (the depths in cm, speeds in m/s)
+    assert s["units"]["floor_max_cm"] == "cm" and s["units"]["slide_mean"] == "m/s"
+    _check_table(s)
+
+
+def _check_table(s: dict) -> None:
+    """The units line lists each column's unit, and units and values end where their names do."""
+    header, units_line, *rows = format_table(s).splitlines()
+    assert units_line.split() == [f"({s['units'][c]})" for c in s["columns"] if s["units"][c]]
+    for c in s["columns"]:
+        end = header.index(c) + len(c)
+        if s["units"][c]:
+            assert units_line[:end].endswith(f"({s['units'][c]})"), c
+        for row in rows:
+            assert row[:end] == row[:end].rstrip() and row[end:end + 1] in ("", " "), (c, row)
+
+
+def test_table_columns_longer_than_their_values_stay_aligned():
+    cols = ["planted_slide_mean", "floor_max_cm", "planted_source_mean"]
+    row = {"clip": "a_long_clip_name.npz", "planted_slide_mean": 0.0007002, "floor_max_cm": 0.042,
+           "planted_source_mean": 0.0001939}
+    s = {"columns": cols, "units": {"planted_slide_mean": "m/s", "floor_max_cm": "cm", "planted_source_mean": "m/s"},
+         "rows": [row], "mean": {c: row[c] for c in cols}, "max": {c: row[c] for c in cols}}
+    _check_table(s)
 
 
 def test_unnamed_columns_of_the_wrong_count_are_an_error(g1, evaluator):

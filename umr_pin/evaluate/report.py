@@ -317,8 +317,9 @@ def summarize(reports: Sequence[ClipReport | dict]) -> dict:
     """Batch summary: one row per clip and the mean / max of each column over the clips.
 
     Returns:
-        ``{"columns": [...], "rows": [{"clip": ..., column: value}], "mean": {...}, "max": {...}}``
-        with depths in cm (columns ending ``_cm``).
+        ``{"columns": [...], "units": {column: unit}, "rows": [{"clip": ..., column: value}],
+        "mean": {...}, "max": {...}}`` with depths in cm (columns ending ``_cm``), the other values
+        in the units of :data:`SUMMARY_COLUMNS` ("" for counts and shares).
     """
     rows = []
     for r in reports:
@@ -335,15 +336,19 @@ def summarize(reports: Sequence[ClipReport | dict]) -> dict:
         vals = vals[np.isfinite(vals)]
         agg["mean"][c] = float(vals.mean()) if vals.size else None
         agg["max"][c] = float(vals.max()) if vals.size else None
-    return {"columns": cols, "rows": [{k: row[k] for k in ("clip", *cols)} for row in rows], **agg}
+    units = {c: u for c, _, u in SUMMARY_COLUMNS if c in cols}
+    return {"columns": cols, "units": units, "rows": [{k: row[k] for k in ("clip", *cols)} for row in rows], **agg}
 
 
 def format_table(summary: dict) -> str:
-    """A fixed-width text table of :func:`summarize`'s output."""
+    """A fixed-width text table of :func:`summarize`'s output: a header, the units, a row per clip."""
     cols = summary["columns"]
+    units = summary.get("units", {})
     width = max([len("clip")] + [len(r["clip"]) for r in summary["rows"]] + [4])
     fmt = lambda v: "-" if v is None else f"{v:.4g}"
-    lines = ["  ".join([f"{'clip':<{width}}"] + [f"{c:>12}" for c in cols])]
+    w = {c: max(12, len(c)) for c in cols}  # every column as wide as its name: values under their names
+    lines = ["  ".join([f"{'clip':<{width}}"] + [f"{c:>{w[c]}}" for c in cols]),
+             "  ".join([f"{'':<{width}}"] + [f"{'(' + units[c] + ')' if units.get(c) else '':>{w[c]}}" for c in cols])]
     for row in summary["rows"] + [dict(clip="MEAN", **summary["mean"]), dict(clip="MAX", **summary["max"])]:
-        lines.append("  ".join([f"{row['clip']:<{width}}"] + [f"{fmt(row.get(c)):>12}" for c in cols]))
+        lines.append("  ".join([f"{row['clip']:<{width}}"] + [f"{fmt(row.get(c)):>{w[c]}}" for c in cols]))
     return "\n".join(lines)
