@@ -54,9 +54,25 @@ def _robot_id(args, paths: list[Path]) -> str:
         return args.robot
     for p in paths:
         if detect_format(p) == "umr-result":
-            res = RetargetResult.load(p)
-            return res.robot_description or res.robot_id
+            return result_robot(RetargetResult.load(p))
     raise InputError("neither A nor B is a umr-pin result that names its robot; pass --robot ID")
+
+
+def result_robot(result) -> str:
+    """The robot a :class:`~umr_pin.io.result.RetargetResult` was made with, as ``RobotModel.load``
+    takes it: its registry id when the registry has that id with the same description file (the
+    registry's joint-limit overrides and T-pose are part of that robot: read through the bare URDF,
+    a G1 result's knees, elbows, shoulders and wrists had the URDF's wider limits, up to 1.3 rad
+    apart, and a GMR retarget compared with it showed no limit violation instead of 179), else the
+    description path it stores."""
+    from umr_pin.robot.registry import list_ids, resolve
+
+    rid, desc = result.robot_id, result.robot_description
+    if rid in list_ids():
+        spec = resolve(rid)
+        if not desc or Path(spec.description).resolve() == Path(desc).resolve():
+            return rid
+    return desc or rid
 
 
 def load_source(path: str | Path):
