@@ -204,6 +204,7 @@ def _clip_row(metrics: dict) -> dict:
     return {"frames": metrics.get("frames"), "fps": metrics.get("fps"),
             "floor_mm": scaled(("floor", "max_depth"), 1e3), "self_mm": scaled(("self_penetration", "max_depth"), 1e3),
             "limit_violations": mv(metrics, ("joint_limits", "count")),
+            "limit_violations_description": mv(metrics, ("joint_limits_description", "count")),
             "sliding_cm_s": scaled(("foot_sliding", "mean"), 1e2),
             "source_sliding_cm_s": scaled(("source_foot_sliding", "mean"), 1e2),
             "planted_cm_s": scaled(("planted_sliding", "mean"), 1e2),
@@ -387,7 +388,7 @@ def markdown(res: dict) -> str:
         q["rows"] = q["rows"] + res.get("reference", {}).get("rows", [])
         lines += ["", "## Quality (evaluator metrics per robot and clip)", "",
                   "Targets: " + ", ".join(f"{lab} {op} {t:g} {u}".strip() for _, lab, u, op, t in QUALITY_TARGETS) + ".", "",
-                  ("| robot | clip | frames | floor mm | self mm | limit viol. | sliding cm/s (source) | planted cm/s (source) | contacts % "
+                  ("| robot | clip | frames | floor mm | self mm | limit viol. (URDF's own) | sliding cm/s (source) | planted cm/s (source) | contacts % "
                    "| jerk p95 rad/s3 | fidelity (H) | targets met |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in q["rows"]:
             if "error" in r:
@@ -398,7 +399,8 @@ def markdown(res: dict) -> str:
             verdict = "all" if not failed and all(v is not None for v in met.values()) else (
                 "NOT: " + ", ".join(failed) if failed else "n/a: " + ", ".join(k for k, v in met.items() if v is None))
             lines.append(f"| {r['robot']} | {r['clip']} | {r['frames']} | {_fmt(r['floor_mm'])} | {_fmt(r['self_mm'])} | "
-                         f"{_fmt(r['limit_violations'])} | {_fmt(r['sliding_cm_s'])} ({_fmt(r.get('source_sliding_cm_s'))}) | "
+                         f"{_fmt(r['limit_violations'])} ({_fmt(r.get('limit_violations_description'))}) | "
+                         f"{_fmt(r['sliding_cm_s'])} ({_fmt(r.get('source_sliding_cm_s'))}) | "
                          f"{_fmt(r.get('planted_cm_s'))} ({_fmt(r.get('planted_source_cm_s'))}) | "
                          f"{_fmt(r['contacts_pct'], 1)} | "
                          f"{_fmt(r['jerk_p95'], 0)} | {_fmt(r['fidelity_mean_H'], 4)} | {verdict} |")
@@ -417,7 +419,9 @@ def markdown(res: dict) -> str:
                              "that; the planted-foot row below is the sliding the retarget adds)")
         if res.get("reference", {}).get("rows"):
             lines.append("\nThe GMR row is the shared GMR retarget (MuJoCo IK, not umr-pin) scored by the same evaluator,"
-                         " for comparison; it is not counted above.")
+                         " for comparison; it is not counted above. Its limit violations are against the limits umr-pin"
+                         " retargets the robot with (the registry's overrides of the URDF, the UMR reference's), and in"
+                         " parentheses against the URDF's own, which GMR keeps.")
         if q.get("frames_per_clip_limit"):
             lines.append(f"\n(quick mode: first {q['frames_per_clip_limit']} frames of each clip at ~30 fps, G1 only)")
     return "\n".join(lines) + "\n"
