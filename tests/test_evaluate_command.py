@@ -72,7 +72,11 @@ def test_a_result_is_evaluated_on_the_robot_it_was_made_with(g1, tmp_path):
     bare = RetargetResult(qpos=qs, joint_names=g1.joint_names, fps=30.0, robot_id="g1_29dof_rev_1_0",
                           robot_description=urdf)
     assert result_robot(bare) == urdf
-    # and a registry id whose description is another file is not taken for the registry's robot
+    # a registry id whose description is another file is not taken for the registry's robot ...
     other = RetargetResult(qpos=qs, joint_names=g1.joint_names, fps=30.0, robot_id="g1",
                            robot_description=str(tmp_path / "g1.urdf"))
     assert result_robot(other) == str(tmp_path / "g1.urdf")
+    # ... unless it is the same description by content (a result made where the package lives elsewhere)
+    moved = RetargetResult(qpos=qs, joint_names=g1.joint_names, fps=30.0, robot_id="g1",
+                           robot_description="/elsewhere/g1_29dof_rev_1_0.urdf", robot_hash=g1.description_hash)
+    assert result_robot(moved) == "g1"

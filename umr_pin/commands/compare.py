@@ -60,17 +60,21 @@ def _robot_id(args, paths: list[Path]) -> str:
 
 def result_robot(result) -> str:
     """The robot a :class:`~umr_pin.io.result.RetargetResult` was made with, as ``RobotModel.load``
-    takes it: its registry id when the registry has that id with the same description file (the
-    registry's joint-limit overrides and T-pose are part of that robot: read through the bare URDF,
-    a G1 result's knees, elbows, shoulders and wrists had the URDF's wider limits, up to 1.3 rad
-    apart, and a GMR retarget compared with it showed no limit violation instead of 179), else the
-    description path it stores."""
+    takes it: its registry id when the registry has that id with the same description (the same
+    file, or, for a result made on another machine, the same ``robot_hash`` of the description and
+    its meshes), else the description path it stores.  The registry's joint-limit overrides and
+    T-pose are part of that robot: read through the bare URDF, a G1 result's knees, elbows,
+    shoulders and wrists had the URDF's wider limits, up to 1.3 rad apart, and a GMR retarget
+    compared with it showed no limit violation instead of 179."""
+    from umr_pin.robot.model import RobotModel
     from umr_pin.robot.registry import list_ids, resolve
 
     rid, desc = result.robot_id, result.robot_description
     if rid in list_ids():
         spec = resolve(rid)
         if not desc or Path(spec.description).resolve() == Path(desc).resolve():
+            return rid
+        if result.robot_hash and RobotModel.load(spec).description_hash == result.robot_hash:
             return rid
     return desc or rid
 
