@@ -44,6 +44,8 @@ log = logging.getLogger("bench")
 
 ROBOTS_FULL = ("g1", "talos", "icub", "gr1t2", "romeo", "simple_humanoid")
 TEN_MINUTES_30FPS = 18_000
+#: The QP backends the report compares, with their names in the tables.
+BACKEND_NAMES = (("proxsuite", "ProxSuite"), ("daqp", "DAQP"))
 #: The report's own files, left out of its "dirty tree" test (a run after a run rewrites them).
 REPORT_FILES = (":!bench/results.json", ":!bench/results.md")
 
@@ -319,12 +321,12 @@ def headline(res: dict) -> list[tuple[str, float | None, str, str, float, float 
             rows.append(("Stage II bidirectional (with source), one process",
                          s2.get("bidirectional_one_process_fps_with_source"), "FPS", ">=", 300.0, None))
         for mode in ("sequential", "bidirectional"):
-            for backend, name in (("proxsuite", "ProxSuite"), ("daqp", "DAQP")):
+            for backend, name in BACKEND_NAMES:
                 if f"{mode}_{backend}_interleaved_fps" in s2:
                     rows.append((f"Stage II {mode} (with source), QP backend {name}, interleaved runs",
                                  s2[f"{mode}_{backend}_interleaved_fps"], "FPS", ">=",
                                  600.0 if mode == "sequential" else 300.0, None))
-        for backend, name in (("proxsuite", "ProxSuite"), ("daqp", "DAQP")):
+        for backend, name in BACKEND_NAMES:
             lib = s2.get(f"sequential_{backend}_library_total_ms_per_frame")
             if lib:
                 rows.append((f"Stage II sequential, QP backend {name}: time inside Pinocchio, coal and the QP solver",
@@ -375,14 +377,17 @@ def markdown(res: dict) -> str:
         lines.append(f"\n{s2.get('sequential_frames', 0):.0f} frames, {s2.get('sequential_selected_points', 0):.0f} "
                      f"selected points, {s2.get('sequential_iterations_per_frame', 0):.2f} iterations per frame, "
                      f"correspondence `{s2.get('correspondence')}`.")
-    if any(f"sequential_{b}_library_total_ms_per_frame" in s2 for b in ("proxsuite", "daqp")):
+    if any(f"sequential_{b}_library_total_ms_per_frame" in s2 for b, _ in BACKEND_NAMES):
+        from bench_retarget import LIBRARIES
+
         lines += ["", "Time inside the compiled libraries (sequential, ms per frame; the rest of a frame is Python and numpy):",
-                  "", "| library | QP backend ProxSuite | QP backend DAQP |", "|---|---|---|"]
-        for part in ("pinocchio", "coal", "proxsuite", "daqp", "total", "run"):
+                  "", "| library | " + " | ".join(f"QP backend {name}" for _, name in BACKEND_NAMES) + " |",
+                  "|---|" + "---|" * len(BACKEND_NAMES)]
+        for part in (*LIBRARIES, "total", "run"):
             label = {"coal": "coal (Pinocchio's distance functions)", "total": "**total**",
                      "run": "the whole timed run"}.get(part, part)
-            lines.append(f"| {label} | {_fmt(s2.get(f'sequential_proxsuite_library_{part}_ms_per_frame'))} | "
-                         f"{_fmt(s2.get(f'sequential_daqp_library_{part}_ms_per_frame'))} |")
+            lines.append(f"| {label} | " + " | ".join(_fmt(s2.get(f"sequential_{b}_library_{part}_ms_per_frame"))
+                                                    for b, _ in BACKEND_NAMES) + " |")
     q = dict(res.get("quality", {}))
     if q.get("rows"):
         q["rows"] = q["rows"] + res.get("reference", {}).get("rows", [])

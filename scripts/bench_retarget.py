@@ -466,82 +466,40 @@ def bench_backends(n_frames: int | None = None, corr=None, rounds: int = 3,
 
 #: Pinocchio's functions that run coal (the rest of Pinocchio's time is kinematics).
 COAL_ENTRY_POINTS = ("computeDistance", "computeDistances", "computeCollision", "computeCollisions")
+#: The libraries :func:`bench_library_time` reports, in its keys' order.
+LIBRARIES = ("pinocchio", "coal", "proxsuite", "daqp")
 
 
-class _LibraryClock:
-    """Wall time inside the compiled libraries a run calls, by wrappers around their Python entry
-    points: every function of the ``pinocchio`` module (coal's distances through
-    :data:`COAL_ENTRY_POINTS`), ProxSuite's ``QP.init`` / ``update`` / ``solve`` and ``daqp.solve``.
+def _wrap_libraries(sp: _Split) -> None:
+    """Time, under :data:`LIBRARIES` labels, the compiled libraries' Python entry points: every
+    function of the ``pinocchio`` module (coal's distances through :data:`COAL_ENTRY_POINTS`),
+    ProxSuite's ``QP.init`` / ``update`` / ``solve`` and ``daqp.solve``.
 
     What it leaves out is the Python side: the interpreter, numpy, and the reads of the libraries'
     results (``data.oMi``, coal's witness points, ProxSuite's ``results``), which a compiled
-    per-frame loop would not pay for in Python.  The wrappers' own cost (~0.3 us a call) is outside
-    the timed interval.
+    per-frame loop would not pay for in Python.
     """
+    import types
 
-    def __init__(self) -> None:
-        import time
+    import daqp
 
-        self.clock = time.perf_counter
-        self.total = {"pinocchio": 0.0, "coal": 0.0, "proxsuite": 0.0, "daqp": 0.0}
-        self.saved: list[tuple[object, str, object]] = []
+    from umr_pin.retarget import qp as qp_module
 
-    def _timed(self, fn, part: str):
-        clock, total = self.clock, self.total
-
-        def timed(*a, **k):
-            t0 = clock()
-            try:
-                return fn(*a, **k)
-            finally:
-                total[part] += clock() - t0
-
-        return timed
-
-    def install(self) -> None:
-        import types
-
-        import daqp
-
-        from umr_pin.retarget import qp as qp_module
-
-        for name in dir(pin):
-            fn = getattr(pin, name)
-            # Boost.Python functions (not the module's few Python helpers, which call these)
-            if name[:1].islower() and callable(fn) and not isinstance(fn, (type, types.FunctionType, types.ModuleType)):
-                self.saved.append((pin, name, fn))
-                setattr(pin, name, self._timed(fn, "coal" if name in COAL_ENTRY_POINTS else "pinocchio"))
-        self.saved.append((daqp, "solve", daqp.solve))
-        daqp.solve = self._timed(daqp.solve, "daqp")
-        dense = qp_module.proxqp.dense
-        cls, timed = dense.QP, self._timed
-
-        class TimedQP:
-            """``proxqp.dense.QP`` with its three solving methods timed."""
-
-            def __init__(self, *a, **k) -> None:
-                self._qp = cls(*a, **k)
-                for method in ("init", "update", "solve"):
-                    setattr(self, method, timed(getattr(self._qp, method), "proxsuite"))
-
-            def __getattr__(self, name):
-                return getattr(self._qp, name)
-
-        self.saved.append((dense, "QP", cls))
-        dense.QP = TimedQP
-
-    def restore(self) -> None:
-        for owner, name, fn in reversed(self.saved):
-            setattr(owner, name, fn)
-        self.saved.clear()
+    for name in dir(pin):
+        fn = getattr(pin, name)
+        # Boost.Python functions (not the module's few Python helpers, which call these)
+        if name[:1].islower() and callable(fn) and not isinstance(fn, (type, types.FunctionType, types.ModuleType)):
+            sp.wrap(pin, name, "coal" if name in COAL_ENTRY_POINTS else "pinocchio")
+    sp.wrap(daqp, "solve", "daqp")
+    for method in ("init", "update", "solve"):
+        sp.wrap(qp_module.proxqp.dense.QP, method, "proxsuite")
 
 
 def bench_library_time(n_frames: int | None = None, corr=None, rounds: int = 3) -> dict[str, float]:
     """The time a sequential G1 demo run spends inside Pinocchio, coal, ProxSuite and DAQP, per QP
-    backend (:class:`_LibraryClock`): the floor of any per-frame loop that makes the same library
+    backend (:func:`_wrap_libraries`): the floor of any per-frame loop that makes the same library
     calls, so ``1000 / ms`` frames/s is the most a compiled Stage II with the same steps could run.
-    Best of ``rounds`` runs each, in fresh Retargeters (the solver objects are created, and
-    wrapped, by the run).  Keys ``sequential_{backend}_library_{part}_ms_per_frame`` (part:
+    Best of ``rounds`` runs each.  Keys ``sequential_{backend}_library_{part}_ms_per_frame`` (part:
     pinocchio, coal, proxsuite, daqp, total) and ``sequential_{backend}_library_run_ms_per_frame``
     (the wall time of that run, timers included)."""
     import dataclasses
@@ -560,18 +518,19 @@ def bench_library_time(n_frames: int | None = None, corr=None, rounds: int = 3) 
         Retargeter(robot, corr, settings).run(motion, progress=False)  # warm-up: first-run caches
         best = None
         for _ in range(rounds):
-            clock = _LibraryClock()
-            clock.install()
+            sp = _Split()
+            _wrap_libraries(sp)
             try:
-                rt = Retargeter(robot, corr, settings)
+                rt = Retargeter(robot, corr, settings)  # its solver objects are made (and timed) by the run
                 t0 = time.perf_counter()
                 rt.run(motion, progress=False, parallel=False)
                 wall = time.perf_counter() - t0
             finally:
-                clock.restore()
-            total = sum(clock.total.values())
+                sp.restore()
+            parts = {lib: sp.total.get(lib, 0.0) for lib in LIBRARIES}
+            total = sum(parts.values())
             if best is None or total < best[0]:
-                best = (total, dict(clock.total), wall)
+                best = (total, parts, wall)
         total, parts, wall = best
         T = motion.n_frames
         key = f"sequential_{backend}_library"
