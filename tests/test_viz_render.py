@@ -136,3 +136,34 @@ def test_a_panel_puts_a_square_where_the_camera_says_with_its_shade():
     assert (img[5:20, 5:95] == 255).all() and (img[28:72, 5:20] == 255).all()  # background around it
     floor_rows = np.flatnonzero((img[:, 5] < 250).any(axis=1))
     assert floor_rows.min() >= 89 and floor_rows.max() <= 91  # the floor z = -0.8 at pixel row 50 + 40
+
+
+def test_a_hand_raised_overhead_stays_inside_the_panel(g1, rmesh, tmp_path):
+    q = g1.set_root_on_floor(g1.neutral())
+    up = q.copy()
+    up[7 + g1.joint_index("left_shoulder_pitch_joint")] = -2.5  # the arm up, its elbow bent a little
+    up[7 + g1.joint_index("left_elbow_joint")] = 0.5
+    data = g1.model.createData()
+    assert rmesh.triangles(g1.model, data, up)[..., 2].max() > 1.1 * g1.height  # above the standing view
+    ink = _ink(render_robot(g1, up, tmp_path / "up.png", size=(200, 200), rmesh=rmesh))
+    assert ink[:3].sum() == 0 and ink[-3:].sum() == 0  # neither the hand nor the feet cut at an edge
+    standing = _ink(render_robot(g1, q, tmp_path / "stand.png", size=(200, 200), rmesh=rmesh))
+    rows = np.nonzero(standing)[0]
+    assert 0.75 * 200 / 1.2 < rows.max() - rows.min() < 200 / 1.2 + 2  # the standing view is unchanged
+
+
+def test_a_contact_sheet_draws_its_robot_row_at_one_scale(g1, rmesh, tmp_path):
+    stand = g1.set_root_on_floor(g1.neutral())
+    up = stand.copy()
+    up[7 + g1.joint_index("left_shoulder_pitch_joint")] = -2.5
+    up[7 + g1.joint_index("left_elbow_joint")] = 0.5
+    top = rmesh.triangles(g1.model, g1.model.createData(), up)[..., 2].max()
+
+    def standing_span(qs, name):
+        ink = _ink(contact_sheet(g1, np.stack(qs), tmp_path / name, panel=200, rmesh=rmesh))
+        rows = np.nonzero(ink[:, :200])[0]  # the first column: the standing robot
+        return rows.max() - rows.min()
+
+    alone, beside = standing_span([stand, stand], "alone.png"), standing_span([stand, up], "beside.png")
+    # beside a raised hand the standing robot is drawn at the raised hand's scale: smaller by height / top
+    assert beside == pytest.approx(alone * g1.height / top, abs=2)

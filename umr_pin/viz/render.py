@@ -206,10 +206,27 @@ def _save_png(img, path: str | Path) -> Path:
     return Path(path)
 
 
-def _robot_view(robot, rmesh: RobotRenderMesh, q: np.ndarray, data: pin.Data) -> tuple[np.ndarray, np.ndarray, float]:
+def _robot_top(robot, rmesh: RobotRenderMesh, qs: np.ndarray, data: pin.Data) -> float:
+    """The highest point (m) of the robot over the configurations ``qs`` (K, nq), at least its
+    standing height: the one view scale of a sheet's or a GIF's robot panels."""
+    top = robot.height
+    for q in qs:
+        tris = rmesh.triangles(robot.model, data, q)
+        if len(tris):
+            top = max(top, float(tris[..., 2].max()))
+    return top
+
+
+def _robot_view(robot, rmesh: RobotRenderMesh, q: np.ndarray, data: pin.Data,
+                top: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """(triangles, view centre, half size): above the root, from the floor to ``top`` (m; default
+    :func:`_robot_top` of ``q`` alone) with a 10 % margin.  The standing height alone cut off a
+    hand raised overhead (G1's reaches ~1.54 m, the view ended at 1.1 x 1.33 m)."""
     tris = rmesh.triangles(robot.model, data, q)
-    centre = np.array([q[0], q[1], 0.5 * robot.height])
-    return tris, centre, 0.6 * robot.height
+    if top is None:
+        top = max(robot.height, float(tris[..., 2].max())) if len(tris) else robot.height
+    centre = np.array([q[0], q[1], 0.5 * top])
+    return tris, centre, 0.6 * top
 
 
 def render_robot(robot, q: np.ndarray, path: str | Path, size: tuple[int, int] = (480, 480),
@@ -223,23 +240,34 @@ def render_robot(robot, q: np.ndarray, path: str | Path, size: tuple[int, int] =
     return _save_png(img, path)
 
 
-def _source_view(source, frame: int, mesh: ClusteredMesh, scale: float):
+def _source_top(source, frames: np.ndarray, chunk: int = 64) -> float:
+    """The highest vertex (m) of the source over ``frames``: the one view scale of its panels."""
+    frames = np.asarray(frames, dtype=int)
+    top = 1e-3
+    for k in range(0, len(frames), chunk):
+        top = max(top, float(source.vertices(frames[k:k + chunk].tolist())[..., 2].max()))
+    return top
+
+
+def _source_view(source, frame: int, mesh: ClusteredMesh, scale: float, top: float | None = None):
+    """(triangles, view centre, half size) of the source at ``frame``: above its mean vertex, from
+    the floor to ``top`` (m, before ``scale``; default the frame's own highest vertex)."""
     v = mesh.vertices(source.vertices([frame])[0]) * scale
     c = v.mean(axis=0)
-    zmax = float(v[:, 2].max())
+    zmax = float(v[:, 2].max()) if top is None else top * scale
     return v[mesh.faces], np.array([c[0], c[1], 0.5 * zmax]), 0.6 * max(zmax, 1e-3)
 
 
 def _frame_image(robot, rmesh, q, data, camera, size: int, source=None, source_frame=None, source_mesh=None,
-                 source_scale=1.0, label="", robot_camera=None):
+                 source_scale=1.0, label="", robot_camera=None, robot_top=None, source_top=None):
     """One GIF frame: the robot panel (size x size), the source's beside it when given."""
     from PIL import Image
 
-    tris, centre, half = _robot_view(robot, rmesh, q, data)
+    tris, centre, half = _robot_view(robot, rmesh, q, data, robot_top)
     robot_img = draw_panel(tris, robot_camera or camera, ROBOT_COLOR, (size, size), centre, half, label=label)
     if source is None:
         return robot_img
-    stris, scentre, shalf = _source_view(source, source_frame, source_mesh, source_scale)
+    stris, scentre, shalf = _source_view(source, source_frame, source_mesh, source_scale, source_top)
     out = Image.new("RGB", (2 * size, size), BACKGROUND)
     out.paste(robot_img, (0, 0))
     out.paste(draw_panel(stris, camera, SOURCE_COLOR, (size, size), scentre, shalf), (size, 0))
@@ -257,7 +285,8 @@ def _robot_camera(robot, qs: np.ndarray, camera: Camera, source) -> Camera:
 def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int] | None = None, source=None,
                   source_ids: np.ndarray | None = None, n_frames: int = 6, panel: int = 240,
                   camera: Camera = Camera(), fps: float | None = None, rmesh: RobotRenderMesh | None = None) -> Path:
-    """PNG grid: one column per chosen frame, the robot on top and (when given) the source below.
+    """PNG grid: one column per chosen frame, the robot on top and (when given) the source below,
+    each row at one scale (fitted to its highest point over the columns).
 
     Args:
         qs: (T, nq) configurations in model order.
@@ -278,12 +307,14 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
     smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(T) if source_ids is None else np.asarray(source_ids)
     rcam = _robot_camera(robot, qs, camera, source)
+    rtop = _robot_top(robot, rmesh, qs[frames], data)  # one scale across the columns
+    stop = _source_top(source, ids[frames]) if source is not None else None
     for k, t in enumerate(frames):
-        tris, centre, half = _robot_view(robot, rmesh, qs[t], data)
+        tris, centre, half = _robot_view(robot, rmesh, qs[t], data, rtop)
         label = f"frame {t}" + (f"  {t / fps:.2f} s" if fps else "")
         sheet.paste(draw_panel(tris, rcam, ROBOT_COLOR, (panel, panel), centre, half, label=label), (k * panel, 0))
         if source is not None:
-            stris, scentre, shalf = _source_view(source, int(ids[t]), smesh, 1.0)
+            stris, scentre, shalf = _source_view(source, int(ids[t]), smesh, 1.0, stop)
             sheet.paste(draw_panel(stris, camera, SOURCE_COLOR, (panel, panel), scentre, shalf), (k * panel, panel))
     return _save_png(sheet, path)
 
@@ -291,7 +322,8 @@ def contact_sheet(robot, qs: np.ndarray, path: str | Path, frames: Sequence[int]
 def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None, source_ids: np.ndarray | None = None,
                stride: int = 1, size: int = 320, camera: Camera = Camera(),
                rmesh: RobotRenderMesh | None = None) -> Path:
-    """Animated GIF of the clip (every ``stride``-th frame), the source beside the robot when given."""
+    """Animated GIF of the clip (every ``stride``-th frame), the source beside the robot when given;
+    each at one scale over the clip (fitted to its highest point)."""
     from PIL import Image
 
     rmesh = robot_render_mesh(robot) if rmesh is None else rmesh
@@ -299,10 +331,13 @@ def render_gif(robot, qs: np.ndarray, path: str | Path, fps: float, source=None,
     smesh = cluster_mesh(source.template, source.faces) if source is not None else None
     ids = np.arange(len(qs)) if source_ids is None else np.asarray(source_ids)
     rcam = _robot_camera(robot, qs, camera, source)
+    shown = np.arange(0, len(qs), max(1, int(stride)))
+    rtop = _robot_top(robot, rmesh, qs[shown], data)  # one scale for the whole clip: no zooming
+    stop = _source_top(source, ids[shown]) if source is not None else None
     images = []
-    for t in range(0, len(qs), max(1, int(stride))):
+    for t in shown.tolist():
         img = _frame_image(robot, rmesh, qs[t], data, camera, size, source, int(ids[t]), smesh, 1.0,
-                           f"{t / fps:.2f} s", rcam)
+                           f"{t / fps:.2f} s", rcam, rtop, stop)
         images.append(img.quantize(64, method=Image.Quantize.FASTOCTREE))  # 4.6 ms a frame, median cut 22
     duration = round(1000.0 * max(1, int(stride)) / fps)
     write_with(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
