@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from umr_pin.errors import InputError
-from umr_pin.io.result import FORMAT_VERSION, RetargetResult
+from umr_pin.io.result import (FLAG_FALLBACK, FLAG_RELAXED, FLAG_TRUST_REGION, FORMAT_VERSION, RetargetResult,
+                               flag_counts, flags_line)
 
 NAMES = ("hip", "knee", "ankle", "shoulder")
 
@@ -130,3 +131,20 @@ def test_constructor_validates_shapes(rng):
         RetargetResult(qpos=q, joint_names=NAMES, fps=0, robot_id="toy")
     with pytest.raises(InputError, match="settings_json"):
         RetargetResult(qpos=q, joint_names=NAMES, fps=30, robot_id="toy", settings_json="{not json")
+
+
+def test_flag_counts_count_frames_per_bit_and_the_line_names_them():
+    flags = np.array([0, FLAG_TRUST_REGION, FLAG_TRUST_REGION, FLAG_FALLBACK | FLAG_RELAXED | FLAG_TRUST_REGION, 0])
+    assert flag_counts(flags) == {"QP fallback or held frame": 1, "trust region limited a step": 3,
+                                  "rows relaxed": 1}
+    assert flags_line(flags) == ("3 frames flagged (QP fallback or held frame 1, trust region limited a step 3, "
+                                 "rows relaxed 1)")
+    assert flags_line(np.array([0, FLAG_TRUST_REGION])) == "1 frame flagged (trust region limited a step 1)"
+    assert flags_line(np.zeros(4, dtype=np.int64)) == "no frame flagged"
+
+
+def test_the_solver_sets_the_flag_bits_the_result_file_defines():
+    from umr_pin.retarget import qp
+
+    assert (qp.FLAG_FALLBACK, qp.FLAG_TRUST_REGION, qp.FLAG_RELAXED) == (FLAG_FALLBACK, FLAG_TRUST_REGION,
+                                                                          FLAG_RELAXED) == (1, 2, 4)

@@ -128,6 +128,7 @@ def default_out(input_path: str, robot) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from umr_pin.io.result import flags_line
     from umr_pin.pipeline import correspondence_for, retarget_motion
     from umr_pin.robot.model import RobotModel
     from umr_pin.sources.load import load_motion
@@ -147,7 +148,6 @@ def run(args: argparse.Namespace) -> int:
                              fps=args.fps)
     result.save(out)
     if not args.quiet:
-        flagged = int((result.frame_flags != 0).sum())
-        print(f"{len(result.qpos)} frames at {result.fps:g} fps; {flagged} frames flagged", file=sys.stderr)
+        print(f"{len(result.qpos)} frames at {result.fps:g} fps; {flags_line(result.frame_flags)}", file=sys.stderr)
     print(out)
     return 0

@@ -23,7 +23,7 @@ correspondence_hash  str               the Stage I cache key used
 scale                float             human-to-robot scale
 settings_json        str               every solver setting, as JSON
 frame_cost           (T,) float64      final objective per frame
-frame_flags          (T,) int64        bit flags, see :data:`FLAG_QP_FALLBACK` and friends
+frame_flags          (T,) int64        bit flags, see :data:`FLAG_FALLBACK` and friends
 extras/<name>        any array         free extra arrays (``extras`` dict)
 ==================== ================= ===========================================================
 
@@ -55,10 +55,32 @@ FORMAT_VERSION = 1
 #: Prefix of the keys of :attr:`RetargetResult.extras` inside the npz.
 EXTRAS_PREFIX = "extras/"
 
-#: ``frame_flags`` bits.
-FLAG_QP_FALLBACK = 1
+#: ``frame_flags`` bits (set by :mod:`umr_pin.retarget.qp` and the retargeter; defined here, with the
+#: file format they are part of).  1: a step QP failed and a fallback was taken (slack on the
+#: relaxable rows, a smaller trust region, or no step), or the source frame was invalid and the
+#: previous pose was held; 2: the trust region limited a step (a long step, not a failure);
+#: 4: the optional rows (no-slip and slip bounds) or the relaxable rows were softened.
+FLAG_FALLBACK = 1
 FLAG_TRUST_REGION = 2
-FLAG_CONSTRAINT_RELAXED = 4
+FLAG_RELAXED = 4
+#: What each bit means, for messages.
+FLAG_NAMES = {FLAG_FALLBACK: "QP fallback or held frame", FLAG_TRUST_REGION: "trust region limited a step",
+              FLAG_RELAXED: "rows relaxed"}
+
+
+def flag_counts(frame_flags: np.ndarray) -> dict[str, int]:
+    """Frames carrying each ``frame_flags`` bit, by :data:`FLAG_NAMES` (a frame may carry several)."""
+    flags = np.asarray(frame_flags, dtype=np.int64)
+    return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()}
+
+
+def flags_line(frame_flags: np.ndarray) -> str:
+    """One line on the flagged frames, e.g. ``"76 frames flagged (trust region limited a step 76)"``."""
+    flagged = int(np.count_nonzero(np.asarray(frame_flags)))
+    if not flagged:
+        return "no frame flagged"
+    parts = ", ".join(f"{name} {n}" for name, n in flag_counts(frame_flags).items() if n)
+    return f"{flagged} frame{'s' if flagged != 1 else ''} flagged ({parts})"
 
 _STR_KEYS = ("format", "root_quat_order", "robot_id", "robot_description", "robot_hash", "source_path",
              "source_format", "source_hash", "correspondence_hash", "settings_json")

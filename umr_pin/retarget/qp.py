@@ -70,6 +70,7 @@ import daqp
 import numpy as np
 
 from umr_pin.errors import ConfigError, InputError
+from umr_pin.io.result import FLAG_FALLBACK, FLAG_RELAXED, FLAG_TRUST_REGION
 from umr_pin.retarget import proxsuite_build
 from umr_pin.retarget.constraints import ConstraintRows
 
@@ -77,9 +78,6 @@ proxqp = proxsuite_build.load()  # its portable build: bitwise repeatable solves
 
 log = logging.getLogger(__name__)
 
-FLAG_FALLBACK = 1
-FLAG_TRUST_REGION = 2
-FLAG_RELAXED = 4
 
 #: Row counts of the working-set solver objects (the last one is ``max_rows``).
 WORKING_SET_SIZES = (0, 8, 16, 32, 64, 128)
