@@ -49,7 +49,9 @@ def add_solve_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--end", type=int, default=None, metavar="F", help="stop before this source frame (default: last)")
     p.add_argument("--stride", type=int, default=1, metavar="K", help="every K-th source frame (default 1)")
     p.add_argument("--fps", type=float, default=None, metavar="F",
-                   help="resample the result to F frames per second (default: source fps / stride)")
+                   help="resample the result to F frames per second (default: source fps / stride); the "
+                        "clip is still solved at source fps / stride: for a 120 fps BVH, --stride 4 solves a "
+                        "quarter of the frames, --fps 30 all of them")
     p.add_argument("--mode", default=None, choices=("sequential", "bidirectional"),
                    help="warm-start mode (default: the config's, else sequential); bidirectional runs its "
                         "backward pass in a second process when two CPUs are free (Linux)")
