@@ -79,9 +79,13 @@ def fake_pipeline(input_path, robot, out_path, settings, frames, correspondence)
     qpos[:, 0] = ids
     qpos[:, 7] = 0.0 if correspondence is None else float(np.asarray(correspondence["marker"]).reshape(-1)[0])
     qpos[:, 8] = float(settings.get("gain", 1.0))
+    flags = np.zeros(len(ids), dtype=np.int64)
+    flags[:1] = 2  # the first frame's step limited by the trust region, as a real first frame often is
+    if knobs.get("fallback_on") == input_path.name:
+        flags[-1] |= 1  # and a QP fallback on the last frame
     RetargetResult(qpos=qpos, joint_names=JOINTS, fps=30.0, robot_id=str(robot), frame_ids=ids,
                    source_path=str(input_path), source_format=fmt,
-                   settings_json="{}").save(out_path)
+                   settings_json="{}", frame_flags=flags).save(out_path)
     return {"frames": len(ids)}
 
 

@@ -47,6 +47,18 @@ def test_dry_run_and_config_enter_the_settings_hash(args, tmp_path, capsys):
     assert "dry run: 1 to run, 0 up to date" in capsys.readouterr().out
 
 
+def test_clips_with_fallback_frames_are_named_at_the_end(args, tmp_path, capsys):
+    cfg = tmp_path / "fake.toml"
+    cfg.write_text('[fake]\nfallback_on = "walk.bvh"\n')
+    assert main([a for a in args if a != "--quiet"] + ["--recursive", "--config", str(cfg)]) == 1  # broken.bvh
+    err = capsys.readouterr().err
+    assert "1 clip with QP-fallback or held frames: walk.bvh (1)" in err
+    summary = json.loads((tmp_path / "out" / "batch_summary.json").read_text())
+    flags = {c["name"]: c["flags"] for c in summary["clips"]}
+    assert flags["walk.bvh"]["QP fallback or held frame"] == 1 and flags["sub/run.bvh"]["QP fallback or held frame"] == 0
+    assert flags["sub/broken.bvh"] is None  # no result, no flags
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--robot", "no_such_robot_xyz"], "unknown robot"),
     (["--motion-folder", "/no/such/folder"], "--motion-folder"),

@@ -72,12 +72,16 @@ def test_one_corrupt_clip_fails_the_others_finish(setup, tmp_path):
 
 def test_skip_by_hash_touching_a_setting_or_a_file_reruns(setup):
     motions, _, out, log = setup
-    assert run_batch(_plan(setup), LocalExecutor(workers=2), progress=False).exit_code == 0
+    first = run_batch(_plan(setup), LocalExecutor(workers=2), progress=False)
+    assert first.exit_code == 0
     assert sorted(c.clip for c in read_log(log)) == ["c0.bvh", "c1.bvh", "c2.bvh"]
     mtimes = {p.name: p.stat().st_mtime_ns for p in out.glob("*.npz")}
 
     report = run_batch(_plan(setup), LocalExecutor(workers=2), progress=False)  # nothing changed
     assert [o.status for o in report.outcomes] == ["skipped"] * 3 and [o.frames for o in report.outcomes] == [4, 5, 6]
+    # a skipped clip reports the flags of the result it kept, as the run that wrote it did
+    assert [o.flags for o in report.outcomes] == [o.flags for o in first.outcomes if o.status == "ok"]
+    assert all(o.flags["trust region limited a step"] == 1 for o in report.outcomes)
     assert len(read_log(log)) == 3
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.npz")} == mtimes
     assert read_summary(out / "batch_summary.json")["counts"]["skipped"] == 3  # skipped clips are listed

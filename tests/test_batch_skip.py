@@ -16,14 +16,22 @@ from umr_pin.batch.skip import (
     up_to_date,
 )
 from umr_pin.errors import InputError
-from umr_pin.io.result import RetargetResult
+from umr_pin.io.result import FLAG_FALLBACK, FLAG_TRUST_REGION, RetargetResult
 
 
 def _result(T: int = 3) -> RetargetResult:
     q = np.zeros((T, 9))
     q[:, 6] = 1.0
     q[:, 7] = np.arange(T)
-    return RetargetResult(qpos=q, joint_names=("a", "b"), fps=30.0, robot_id="tiny", extras={"keep": np.arange(2)})
+    flags = np.zeros(T, dtype=np.int64)
+    flags[1:] = FLAG_TRUST_REGION  # T - 1 frames limited by the trust region, the last one a fallback too
+    flags[-1] |= FLAG_FALLBACK
+    return RetargetResult(qpos=q, joint_names=("a", "b"), fps=30.0, robot_id="tiny", extras={"keep": np.arange(2)},
+                          frame_flags=flags)
+
+
+def _flags(T: int) -> dict[str, int]:
+    return {"QP fallback or held frame": 1, "trust region limited a step": T - 1, "rows relaxed": 0}
 
 
 @pytest.fixture
@@ -43,7 +51,7 @@ def test_stamp_and_publish_adds_hashes_keeps_the_result_and_removes_staging(tmp_
     np.testing.assert_array_equal(back.extras["keep"], [0, 1])
     assert str(back.extras[INPUT_HASH_EXTRA]) == job.input_hash
     assert str(back.extras[SETTINGS_HASH_EXTRA]) == job.settings_hash
-    assert stored_hashes(job.output_path) == (job.input_hash, job.settings_hash, 3)
+    assert stored_hashes(job.output_path) == (job.input_hash, job.settings_hash, 3, _flags(3))
 
 
 def test_up_to_date_only_when_both_hashes_match(tmp_path, job):
@@ -51,7 +59,8 @@ def test_up_to_date_only_when_both_hashes_match(tmp_path, job):
     staging = tmp_path / "staging.npz"
     _result(T=4).save(staging)
     stamp_and_publish(staging, job)
-    assert up_to_date(job) == 4
+    assert up_to_date(job) == (job.input_hash, job.settings_hash, 4, _flags(4))
+    assert up_to_date(job).frames == 4
     assert up_to_date(dataclasses.replace(job, settings_hash="t" * 64)) is None
     assert up_to_date(dataclasses.replace(job, input_hash="j" * 64)) is None
 

@@ -21,14 +21,16 @@ def test_every_clip_is_listed_sorted_and_replaced_on_record(tmp_path):
     assert [c["name"] for c in first["clips"]] == ["a.bvh", "b.bvh", "c/d.bvh"]
     assert first["counts"] == {"ok": 0, "failed": 0, "skipped": 1, "pending": 2}
 
-    s.record(_o("b.bvh", "ok", seconds=1.5, frames=10))
+    flags = {"QP fallback or held frame": 0, "trust region limited a step": 2, "rows relaxed": 0}
+    s.record(_o("b.bvh", "ok", seconds=1.5, frames=10, flags=flags))
     s.record(_o("c/d.bvh", "failed", seconds=0.1, error='InputError: c/d.bvh: bad "x"\nline', traceback="tb"))
     s.write(finished=True)
     last = read_summary(s.path)
     assert last["finished"] and last["counts"] == {"ok": 1, "failed": 1, "skipped": 1, "pending": 0}
     clips = {c["name"]: c for c in last["clips"]}
     assert clips["b.bvh"] == {"name": "b.bvh", "input_path": "/in/b.bvh", "output_path": "/out/b.bvh.npz",
-                              "status": "ok", "seconds": 1.5, "frames": 10, "error": None, "traceback": None}
+                              "status": "ok", "seconds": 1.5, "frames": 10, "flags": flags, "error": None,
+                              "traceback": None}
     assert clips["c/d.bvh"]["error"] == 'InputError: c/d.bvh: bad "x"\nline'  # escaped, still one JSON value
     assert clips["a.bvh"]["frames"] == 7
     assert {k: v for k, v in last.items() if k != "updated"} == \

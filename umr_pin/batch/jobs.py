@@ -92,6 +92,9 @@ class ClipOutcome:
         status: ``ok``, ``failed``, ``skipped`` (result up to date) or ``pending`` (not finished yet).
         seconds: wall time of the clip in its worker (0 when skipped).
         frames: number of frames of the result (``None`` when unknown).
+        flags: frames of the result carrying each ``frame_flags`` bit, by name
+            (:func:`umr_pin.io.result.flag_counts`; ``None`` when unknown), so that a batch's clips with
+            QP fallbacks can be found without opening every result.
         error: one line ``Type: message`` for a failed clip, else ``None``.
         traceback: the last lines of the traceback of an unexpected exception, else ``None``.
     """
@@ -102,6 +105,7 @@ class ClipOutcome:
     status: str
     seconds: float = 0.0
     frames: int | None = None
+    flags: dict[str, int] | None = None
     error: str | None = None
     traceback: str | None = None
 

@@ -246,9 +246,10 @@ def _classify(plan: BatchPlan, force: bool) -> tuple[list[ClipJob], list[ClipOut
     """(jobs to run, outcomes of every clip: skipped or pending)."""
     to_run, outcomes = [], []
     for job in plan.jobs:
-        frames = None if force else up_to_date(job)
-        if frames is not None:
-            outcomes.append(ClipOutcome(job.name, job.input_path, job.output_path, STATUS_SKIPPED, frames=frames))
+        stored = None if force else up_to_date(job)
+        if stored is not None:
+            outcomes.append(ClipOutcome(job.name, job.input_path, job.output_path, STATUS_SKIPPED, frames=stored.frames,
+                                        flags=stored.flags))
         else:
             to_run.append(job)
             outcomes.append(ClipOutcome(job.name, job.input_path, job.output_path, STATUS_PENDING))

@@ -11,7 +11,9 @@ Layout (``format_version`` 1)::
       "finished": true,
       "counts": {"ok": 3, "failed": 1, "skipped": 2, "pending": 0},
       "clips": [ {"name": "a/b.bvh", "input_path": "...", "output_path": "...", "status": "ok",
-                  "seconds": 1.2, "frames": 120, "error": null, "traceback": null}, ... ]
+                  "seconds": 1.2, "frames": 120,
+                  "flags": {"QP fallback or held frame": 0, "trust region limited a step": 3, "rows relaxed": 0},
+                  "error": null, "traceback": null}, ... ]
     }
 
 ``clips`` is sorted by name and lists **every** discovered clip, skipped ones included (the reference

@@ -35,6 +35,7 @@ from umr_pin.batch.jobs import (
 )
 from umr_pin.batch.skip import stamp_and_publish
 from umr_pin.errors import ConfigError, InputError, UmrError
+from umr_pin.io.result import flag_counts
 
 log = logging.getLogger(__name__)
 
@@ -143,7 +144,8 @@ def run_clip(job: ClipJob, context: BatchContext, correspondence: Any = None) ->
             log.warning("%s: the per-clip function reported %s frames, the result holds %d", job.name,
                         info["frames"], result.n_frames)
         return ClipOutcome(job.name, job.input_path, job.output_path, STATUS_OK,
-                           seconds=round(time.perf_counter() - t0, 4), frames=result.n_frames)
+                           seconds=round(time.perf_counter() - t0, 4), frames=result.n_frames,
+                           flags=flag_counts(result.frame_flags))
     except Exception as exc:  # one bad clip must never stop the batch: record it and go on
         staging.unlink(missing_ok=True)
         tb = None
