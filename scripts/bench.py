@@ -213,6 +213,7 @@ def _clip_row(metrics: dict) -> dict:
             "planted_source_cm_s": scaled(("planted_sliding", "source_mean"), 1e2),
             "contacts_pct": scaled(("contacts", "recall"), 1e2),
             "jerk_p95": mv(metrics, ("smoothness", "jerk", "p95")),
+            "root_jerk_p95": mv(metrics, ("root_smoothness", "jerk", "p95")),
             "fidelity_mean_H": mv(metrics, ("fidelity", "position_error_mean")),
             "self_contacts_kept": mv(metrics, ("fidelity", "self_contacts", "recall"))}
 
@@ -394,10 +395,11 @@ def markdown(res: dict) -> str:
         lines += ["", "## Quality (evaluator metrics per robot and clip)", "",
                   "Targets: " + ", ".join(f"{lab} {op} {t:g} {u}".strip() for _, lab, u, op, t in QUALITY_TARGETS) + ".", "",
                   ("| robot | clip | frames | floor mm | self mm | limit viol. (URDF's own) | sliding cm/s (source) | planted cm/s (source) | contacts % "
-                   "| jerk p95 rad/s3 | fidelity (H) | targets met |"), "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                   "| jerk p95 rad/s3 | root jerk p95 m/s3 | fidelity (H) | targets met |"),
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in q["rows"]:
             if "error" in r:
-                lines.append(f"| {r['robot']} | {r['clip']} | error: {r['error'][:80]} | | | | | | | | | |")
+                lines.append(f"| {r['robot']} | {r['clip']} | error: {r['error'][:80]} | | | | | | | | | | |")
                 continue
             met = r["met"]
             failed = [k for k, v in met.items() if v is False]
@@ -408,7 +410,8 @@ def markdown(res: dict) -> str:
                          f"{_fmt(r['sliding_cm_s'])} ({_fmt(r.get('source_sliding_cm_s'))}) | "
                          f"{_fmt(r.get('planted_cm_s'))} ({_fmt(r.get('planted_source_cm_s'))}) | "
                          f"{_fmt(r['contacts_pct'], 1)} | "
-                         f"{_fmt(r['jerk_p95'], 0)} | {_fmt(r['fidelity_mean_H'], 4)} | {verdict} |")
+                         f"{_fmt(r['jerk_p95'], 0)} | {_fmt(r.get('root_jerk_p95'), 0)} | "
+                         f"{_fmt(r['fidelity_mean_H'], 4)} | {verdict} |")
         ok = [r for r in q["rows"] if "error" not in r and not r["clip"].startswith("GMR")]
         lines.append("")
         for key, lab, unit, op, t in QUALITY_TARGETS:

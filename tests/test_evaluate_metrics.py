@@ -382,6 +382,16 @@ def test_report_json_and_summary(g1, evaluator, tmp_path):
     _check_table(s)
 
 
+def test_the_summary_reports_the_root_jerk(g1, evaluator):
+    q = _standing(g1)
+    qs = np.repeat(q[None], 12, axis=0)
+    t = np.arange(12) / FPS
+    qs[:, 2] += 0.5 * t**3  # the root rises with a jerk of 3 m/s^3, the joints stay still
+    s = summarize([evaluator.evaluate(_traj(g1, qs))])
+    assert s["rows"][0]["root_jerk_p95"] == pytest.approx(3.0, rel=1e-6) and s["units"]["root_jerk_p95"] == "m/s3"
+    assert s["rows"][0]["jerk_p95"] == pytest.approx(0.0, abs=1e-9)
+
+
 def _check_table(s: dict) -> None:
     """The units line lists each column's unit, and units and values end where their names do."""
     header, units_line, *rows = format_table(s).splitlines()

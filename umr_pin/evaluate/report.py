@@ -293,6 +293,7 @@ SUMMARY_COLUMNS: tuple[tuple[str, tuple[str, ...], str], ...] = (
     ("vel_p95", ("smoothness", "velocity", "p95"), "rad/s"),
     ("acc_p95", ("smoothness", "acceleration", "p95"), "rad/s2"),
     ("jerk_p95", ("smoothness", "jerk", "p95"), "rad/s3"),
+    ("root_jerk_p95", ("root_smoothness", "jerk", "p95"), "m/s3"),
     ("slide_mean", ("foot_sliding", "mean"), "m/s"),
     ("planted_slide_mean", ("planted_sliding", "mean"), "m/s"),
     ("planted_source_mean", ("planted_sliding", "source_mean"), "m/s"),
