@@ -55,7 +55,7 @@ def test_clips_with_fallback_frames_are_named_at_the_end(args, tmp_path, capsys)
     assert "1 clip with QP-fallback or held frames: walk.bvh (1)" in err
     summary = json.loads((tmp_path / "out" / "batch_summary.json").read_text())
     flags = {c["name"]: c["flags"] for c in summary["clips"]}
-    assert flags["walk.bvh"]["QP fallback or held frame"] == 1 and flags["sub/run.bvh"]["QP fallback or held frame"] == 0
+    assert flags["walk.bvh"]["fallback"] == 1 and flags["sub/run.bvh"]["fallback"] == 0
     assert flags["sub/broken.bvh"] is None  # no result, no flags
 
 

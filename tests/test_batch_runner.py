@@ -81,7 +81,7 @@ def test_skip_by_hash_touching_a_setting_or_a_file_reruns(setup):
     assert [o.status for o in report.outcomes] == ["skipped"] * 3 and [o.frames for o in report.outcomes] == [4, 5, 6]
     # a skipped clip reports the flags of the result it kept, as the run that wrote it did
     assert [o.flags for o in report.outcomes] == [o.flags for o in first.outcomes if o.status == "ok"]
-    assert all(o.flags["trust region limited a step"] == 1 for o in report.outcomes)
+    assert all(o.flags["trust_region"] == 1 for o in report.outcomes)
     assert len(read_log(log)) == 3
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.npz")} == mtimes
     assert read_summary(out / "batch_summary.json")["counts"]["skipped"] == 3  # skipped clips are listed

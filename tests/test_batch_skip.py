@@ -31,7 +31,7 @@ def _result(T: int = 3) -> RetargetResult:
 
 
 def _flags(T: int) -> dict[str, int]:
-    return {"QP fallback or held frame": 1, "trust region limited a step": T - 1, "rows relaxed": 0}
+    return {"fallback": 1, "trust_region": T - 1, "relaxed": 0}
 
 
 @pytest.fixture

@@ -21,7 +21,7 @@ def test_every_clip_is_listed_sorted_and_replaced_on_record(tmp_path):
     assert [c["name"] for c in first["clips"]] == ["a.bvh", "b.bvh", "c/d.bvh"]
     assert first["counts"] == {"ok": 0, "failed": 0, "skipped": 1, "pending": 2}
 
-    flags = {"QP fallback or held frame": 0, "trust region limited a step": 2, "rows relaxed": 0}
+    flags = {"fallback": 0, "trust_region": 2, "relaxed": 0}
     s.record(_o("b.bvh", "ok", seconds=1.5, frames=10, flags=flags))
     s.record(_o("c/d.bvh", "failed", seconds=0.1, error='InputError: c/d.bvh: bad "x"\nline', traceback="tb"))
     s.write(finished=True)

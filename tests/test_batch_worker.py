@@ -32,8 +32,8 @@ def test_ok_clip_is_published_stamped_with_the_selected_frames(tmp_path):
     np.testing.assert_array_equal(res.frame_ids, [1, 4, 7])
     np.testing.assert_allclose(res.qpos[:, 8], 2.5)  # the settings reached the per-clip function
     assert up_to_date(job).frames == 3
-    assert out.flags == up_to_date(job).flags == {"QP fallback or held frame": 0, "trust region limited a step": 1,
-                                                  "rows relaxed": 0}
+    assert out.flags == up_to_date(job).flags == {"fallback": 0, "trust_region": 1,
+                                                  "relaxed": 0}
     assert not staging_path(job.output_path).exists()
 
 

@@ -135,8 +135,7 @@ def test_constructor_validates_shapes(rng):
 
 def test_flag_counts_count_frames_per_bit_and_the_line_names_them():
     flags = np.array([0, FLAG_TRUST_REGION, FLAG_TRUST_REGION, FLAG_FALLBACK | FLAG_RELAXED | FLAG_TRUST_REGION, 0])
-    assert flag_counts(flags) == {"QP fallback or held frame": 1, "trust region limited a step": 3,
-                                  "rows relaxed": 1}
+    assert flag_counts(flags) == {"fallback": 1, "trust_region": 3, "relaxed": 1}
     assert flags_line(flags) == ("3 frames flagged (QP fallback or held frame 1, trust region limited a step 3, "
                                  "rows relaxed 1)")
     assert flags_line(np.array([0, FLAG_TRUST_REGION])) == "1 frame flagged (trust region limited a step 1)"

@@ -6,8 +6,8 @@ A batch stores two extras in every result it writes (:class:`umr_pin.io.result.R
 output exists and both stored values equal the job's; any other file (older settings, another source,
 unreadable) is recomputed and replaced.
 
-Only those two small members of the npz, ``frame_ids`` and ``frame_flags`` are read, so checking
-thousands of results is cheap.
+Only those two small members of the npz and its ``frame_ids`` and ``frame_flags`` are read, so
+checking thousands of results is cheap.
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ Layout (``format_version`` 1)::
       "counts": {"ok": 3, "failed": 1, "skipped": 2, "pending": 0},
       "clips": [ {"name": "a/b.bvh", "input_path": "...", "output_path": "...", "status": "ok",
                   "seconds": 1.2, "frames": 120,
-                  "flags": {"QP fallback or held frame": 0, "trust region limited a step": 3, "rows relaxed": 0},
+                  "flags": {"fallback": 0, "trust_region": 3, "relaxed": 0},
                   "error": null, "traceback": null}, ... ]
     }
 

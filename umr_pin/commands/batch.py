@@ -126,7 +126,6 @@ def run(args: argparse.Namespace) -> int:
         STATUS_OK,
         STATUS_SKIPPED,
     )
-    from umr_pin.io.result import FLAG_FALLBACK, FLAG_NAMES
 
     frames = FrameSelection(start=args.start, end=args.end, stride=args.stride)
     pipeline = args.pipeline or DEFAULT_PIPELINE
@@ -154,8 +153,7 @@ def run(args: argparse.Namespace) -> int:
         for o in report.outcomes:
             if o.status == STATUS_FAILED:
                 print(f"failed  {o.name}: {o.error}", file=sys.stderr)
-        fallback = [(o.name, o.flags[FLAG_NAMES[FLAG_FALLBACK]]) for o in report.outcomes
-                    if o.flags and o.flags[FLAG_NAMES[FLAG_FALLBACK]]]
+        fallback = [(o.name, o.flags["fallback"]) for o in report.outcomes if o.flags and o.flags["fallback"]]
         if fallback:  # finished, but with frames whose step QP fell back (or whose source frame was invalid)
             listed = ", ".join(f"{name} ({n})" for name, n in fallback[:10])
             more = f" and {len(fallback) - 10} more" if len(fallback) > 10 else ""

@@ -63,15 +63,17 @@ EXTRAS_PREFIX = "extras/"
 FLAG_FALLBACK = 1
 FLAG_TRUST_REGION = 2
 FLAG_RELAXED = 4
-#: What each bit means, for messages.
-FLAG_NAMES = {FLAG_FALLBACK: "QP fallback or held frame", FLAG_TRUST_REGION: "trust region limited a step",
-              FLAG_RELAXED: "rows relaxed"}
+#: (bit, key, words) of every bit: the key names its count in :func:`flag_counts` (and in a batch
+#: summary), the words say it in messages.
+FLAGS = ((FLAG_FALLBACK, "fallback", "QP fallback or held frame"),
+         (FLAG_TRUST_REGION, "trust_region", "trust region limited a step"),
+         (FLAG_RELAXED, "relaxed", "rows relaxed"))
 
 
 def flag_counts(frame_flags: np.ndarray) -> dict[str, int]:
-    """Frames carrying each ``frame_flags`` bit, by :data:`FLAG_NAMES` (a frame may carry several)."""
+    """Frames carrying each ``frame_flags`` bit, by the keys of :data:`FLAGS` (a frame may carry several)."""
     flags = np.asarray(frame_flags, dtype=np.int64)
-    return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()}
+    return {key: int(np.count_nonzero(flags & bit)) for bit, key, _ in FLAGS}
 
 
 def flags_line(frame_flags: np.ndarray) -> str:
@@ -79,7 +81,8 @@ def flags_line(frame_flags: np.ndarray) -> str:
     flagged = int(np.count_nonzero(np.asarray(frame_flags)))
     if not flagged:
         return "no frame flagged"
-    parts = ", ".join(f"{name} {n}" for name, n in flag_counts(frame_flags).items() if n)
+    counts = flag_counts(frame_flags)
+    parts = ", ".join(f"{words} {counts[key]}" for _, key, words in FLAGS if counts[key])
     return f"{flagged} frame{'s' if flagged != 1 else ''} flagged ({parts})"
 
 _STR_KEYS = ("format", "root_quat_order", "robot_id", "robot_description", "robot_hash", "source_path",
