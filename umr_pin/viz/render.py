@@ -66,12 +66,15 @@ class RobotRenderMesh:
     faces: np.ndarray
     joint: np.ndarray
 
-    def triangles(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
-        """(F, 3, 3) world triangles at ``q``."""
+    def vertices(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """(V, 3) world vertices at ``q``."""
         pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
         R, t = joint_placements(data, np.arange(model.njoints))
-        world = np.einsum("vij,vj->vi", R[self.joint], self.local) + t[self.joint]
-        return world[self.faces]
+        return np.einsum("vij,vj->vi", R[self.joint], self.local) + t[self.joint]
+
+    def triangles(self, model: pin.Model, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """(F, 3, 3) world triangles at ``q``."""
+        return self.vertices(model, data, q)[self.faces]
 
 
 def robot_render_mesh(robot, points_per_geometry: int = 80, seed: int = 0) -> RobotRenderMesh:
@@ -206,25 +209,25 @@ def _save_png(img, path: str | Path) -> Path:
     return Path(path)
 
 
+def _view_top(robot, z: np.ndarray) -> float:
+    """The top (m) a robot panel shows: the highest of the heights ``z``, at least the standing height."""
+    return max(robot.height, float(z.max())) if z.size else robot.height
+
+
 def _robot_top(robot, rmesh: RobotRenderMesh, qs: np.ndarray, data: pin.Data) -> float:
-    """The highest point (m) of the robot over the configurations ``qs`` (K, nq), at least its
-    standing height: the one view scale of a sheet's or a GIF's robot panels."""
-    top = robot.height
-    for q in qs:
-        tris = rmesh.triangles(robot.model, data, q)
-        if len(tris):
-            top = max(top, float(tris[..., 2].max()))
-    return top
+    """:func:`_view_top` over the configurations ``qs`` (K, nq): the one view scale of a sheet's or
+    a GIF's robot panels (from the mesh's vertices, without forming its triangles)."""
+    return max((_view_top(robot, rmesh.vertices(robot.model, data, q)[:, 2]) for q in qs), default=robot.height)
 
 
 def _robot_view(robot, rmesh: RobotRenderMesh, q: np.ndarray, data: pin.Data,
                 top: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """(triangles, view centre, half size): above the root, from the floor to ``top`` (m; default
-    :func:`_robot_top` of ``q`` alone) with a 10 % margin.  The standing height alone cut off a
+    :func:`_view_top` of ``q`` alone) with a 10 % margin.  The standing height alone cut off a
     hand raised overhead (G1's reaches ~1.54 m, the view ended at 1.1 x 1.33 m)."""
     tris = rmesh.triangles(robot.model, data, q)
     if top is None:
-        top = max(robot.height, float(tris[..., 2].max())) if len(tris) else robot.height
+        top = _view_top(robot, tris[..., 2])
     centre = np.array([q[0], q[1], 0.5 * top])
     return tris, centre, 0.6 * top
 
